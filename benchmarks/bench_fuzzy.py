@@ -127,8 +127,10 @@ def main():
     print(f"setup + first calls (numba cache load or compile): {time.perf_counter() - t0:.2f} s")
     import numba
 
-    print(f"numba {numba.__version__}, threads {numba.get_num_threads()}, cpus {os.cpu_count()}, "
-          f"load average {os.getloadavg()[0]:.2f}")
+    print(
+        f"numba {numba.__version__}, threads {numba.get_num_threads()}, cpus {os.cpu_count()}, "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
 
     # ---- 1. one control step ---------------------------------------------------------
     print("\n1. One control step of the paper's scheduler (3 joints x 2 gains = 6 evaluations)")
@@ -159,17 +161,22 @@ def main():
     t_gen = median_time(lambda: sched0.gains(e, edot), 20000, 15)
     t_one = median_time(lambda: sched._gains1(e, edot), 20000, 15)
     t_one0 = median_time(lambda: sched0._gains1(e, edot), 20000, 15)
-    rows = [("puma_fuzzy scheduler.gains (exact table)", t_ours),
-            ("  same, general kernel (tabulate=False)", t_gen),
-            ("  scheduler._gains1 (unchecked), table", t_one),
-            ("  scheduler._gains1, general kernel", t_one0),
-            ("plain numpy, 201-point grid", t_np),
-            ("scikit-fuzzy 0.5.0 x 6", t_sk), ("simpful x 6", t_sf)]
+    rows = [
+        ("puma_fuzzy scheduler.gains (exact table)", t_ours),
+        ("  same, general kernel (tabulate=False)", t_gen),
+        ("  scheduler._gains1 (unchecked), table", t_one),
+        ("  scheduler._gains1, general kernel", t_one0),
+        ("plain numpy, 201-point grid", t_np),
+        ("scikit-fuzzy 0.5.0 x 6", t_sk),
+        ("simpful x 6", t_sf),
+    ]
     for name, t in rows:
         print(f"  {name:42s} {t * 1e6:10.2f} us/step   {t / t_ours:8.1f} x ours")
-    print(f"  targets: < 5 us: {'met' if t_ours < 5e-6 else 'MISSED'}; >= 1000x skfuzzy: "
-          f"{'met' if t_sk / t_ours >= 1000 else 'MISSED'}; >= 300x simpful: "
-          f"{'met' if t_sf / t_ours >= 300 else 'MISSED'}")
+    print(
+        f"  targets: < 5 us: {'met' if t_ours < 5e-6 else 'MISSED'}; >= 1000x skfuzzy: "
+        f"{'met' if t_sk / t_ours >= 1000 else 'MISSED'}; >= 300x simpful: "
+        f"{'met' if t_sf / t_ours >= 300 else 'MISSED'}"
+    )
 
     # ---- 2. batch ----------------------------------------------------------------------
     N = 100_000
@@ -218,17 +225,23 @@ def main():
         (f"scikit-fuzzy array input (from {n_sk})", t_skb),
     ]
     for name, t in rows:
-        print(f"  {name:42s} {N / t / 1e6:9.3f} M eval/s   {t * 1e3:10.1f} ms   "
-              f"{t / t_b:7.1f} x ours")
-    print(f"  target >= 10 M eval/s (exact, paper system): "
-          f"{'met' if N / t_b >= 10e6 else 'MISSED'}")
+        print(
+            f"  {name:42s} {N / t / 1e6:9.3f} M eval/s   {t * 1e3:10.1f} ms   {t / t_b:7.1f} x ours"
+        )
+    print(
+        f"  target >= 10 M eval/s (exact, paper system): {'met' if N / t_b >= 10e6 else 'MISSED'}"
+    )
     best_step = BEST["step"] * 1e6
     best_par = N / BEST["batch"] / 1e6
     best_ser = N / BEST["serial"] / 1e6
-    print(f"\nbest runs: step {best_step:.2f} us, batch {best_par:.2f} M eval/s (parallel), "
-          f"{best_ser:.2f} M eval/s (1 thread)")
-    print(f"load average now {os.getloadavg()[0]:.2f} (other processes on the 2 cores slow "
-          "every figure)")
+    print(
+        f"\nbest runs: step {best_step:.2f} us, batch {best_par:.2f} M eval/s (parallel), "
+        f"{best_ser:.2f} M eval/s (1 thread)"
+    )
+    print(
+        f"load average now {os.getloadavg()[0]:.2f} (other processes on the 2 cores slow "
+        "every figure)"
+    )
     u_np = np_batch()
     print(f"  check: max |exact - numpy 201-grid| = {np.abs(fis.evaluate(X) - u_np).max():.2e}")
 

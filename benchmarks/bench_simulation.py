@@ -57,7 +57,7 @@ def _plants(B: int, seed: int = 6):
     import numpy as np
 
     import puma_fuzzy as pf
-    from puma_fuzzy.uncertainty import PlantUncertainty, TruncatedNormal, Uniform
+    from puma_fuzzy.studies.uncertainty import PlantUncertainty, TruncatedNormal, Uniform
 
     nominal = pf.load_puma()
     u = PlantUncertainty(
@@ -74,8 +74,8 @@ def _plants(B: int, seed: int = 6):
 # ---------------------------------------------------------------------------- cases (in a child)
 def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dict:
     import puma_fuzzy as pf
-    from puma_fuzzy.controllers import classical_ctc, fuzzy_ctc
-    from puma_fuzzy.simulate import simulate
+    from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc
+    from puma_fuzzy.sim.simulate import simulate
 
     robot = pf.load_puma()
     ctrl = fuzzy_ctc(robot) if kind == "fuzzy" else classical_ctc(robot)
@@ -102,8 +102,8 @@ def case_profile(t_final: float) -> dict:
     import pstats
 
     import puma_fuzzy as pf
-    from puma_fuzzy.controllers import fuzzy_ctc
-    from puma_fuzzy.simulate import simulate
+    from puma_fuzzy.control.controllers import fuzzy_ctc
+    from puma_fuzzy.sim.simulate import simulate
 
     robot = pf.load_puma()
     ctrl = fuzzy_ctc(robot)
@@ -120,9 +120,9 @@ def case_profile(t_final: float) -> dict:
 def case_batch(B: int, t_final: float, log: str, check: int, gains: str = "fuzzy") -> dict:
     import numpy as np
 
-    from puma_fuzzy.batch import simulate_batch
-    from puma_fuzzy.controllers import classical_ctc, fuzzy_ctc
-    from puma_fuzzy.simulate import simulate
+    from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc
+    from puma_fuzzy.sim.batch import simulate_batch
+    from puma_fuzzy.sim.simulate import simulate
 
     nominal, plants = _plants(B)
     ctrl = fuzzy_ctc(nominal) if gains == "fuzzy" else classical_ctc(nominal)
@@ -155,7 +155,7 @@ def case_batch(B: int, t_final: float, log: str, check: int, gains: str = "fuzzy
             if "q" in res.signals and res.q.dtype == np.float64:
                 worst = max(worst, float(np.abs(res.q[:, i] - single.q).max()))
             else:  # compare the full-rate metrics (float64) with the single run's
-                from puma_fuzzy.metrics import compute_metrics
+                from puma_fuzzy.results.metrics import compute_metrics
 
                 m = compute_metrics(single)
                 for name in ("rms_error", "max_error", "iae", "peak_torque"):
@@ -177,7 +177,7 @@ def case_engine(B: int) -> dict:
     import numpy as np
     import pinocchio as pin
 
-    from puma_fuzzy.batch_dynamics import BatchDynamics
+    from puma_fuzzy.model.batch_dynamics import BatchDynamics
 
     _, plants = _plants(B)
     models = [p.model for p in plants]

@@ -12,19 +12,10 @@ imported only when a viewer is made.
 
 from __future__ import annotations
 
-from . import batch, errors, fuzzy, uncertainty, viewer
-from .batch import (
-    BatchInterrupted,
-    BatchResult,
-    MonteCarloResult,
-    monte_carlo,
-    plot_error_envelope,
-    plot_metric_distributions,
-    simulate_batch,
-)
-from .batch_dynamics import BatchDynamics, stack_models
-from .compare import CONTROLLERS, Comparison, compare
-from .controllers import (
+from typing import Any
+
+from . import _compat, control, errors, fuzzy, model, results, sim, studies, viz
+from .control.controllers import (
     ComputedTorqueController,
     PDGravityController,
     classical_ctc,
@@ -32,12 +23,7 @@ from .controllers import (
     max_gain_ctc,
     pd_gravity,
 )
-from .disturbances import (
-    CallableDisturbance,
-    MeasurementNoise,
-    SinusoidDisturbance,
-    StepDisturbance,
-)
+from .control.scheduler import FuzzyGainScheduler, paper_scheduler, zhao_scheduler
 from .errors import (
     ConfigurationError,
     DivergenceError,
@@ -49,15 +35,26 @@ from .errors import (
     ViewerError,
 )
 from .fuzzy import FuzzySystem, FuzzyVariable, Rule, paper_fis, zhao_fis
-from .metrics import Metrics, compute_metrics
-from .puma600 import Puma600Parameters, UnknownParameterError, puma600_urdf
-from .result import SimulationResult
-from .robot import PUMA_URDF, Robot, load_puma, load_robot
-from .scenarios import SCENARIOS, Scenario, get_scenario
-from .scheduler import FuzzyGainScheduler, paper_scheduler, zhao_scheduler
-from .simulate import simulate
-from .trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
-from .uncertainty import (
+from .model.batch_dynamics import BatchDynamics, stack_models
+from .model.puma import PUMA_URDF, load_puma
+from .model.puma600 import Puma600Parameters, UnknownParameterError, puma600_urdf
+from .model.robot import Robot, load_robot
+from .results.batch_result import BatchInterrupted, BatchResult
+from .results.metrics import Metrics, compute_metrics
+from .results.result import SimulationResult
+from .sim.batch import simulate_batch
+from .sim.disturbances import (
+    CallableDisturbance,
+    MeasurementNoise,
+    SinusoidDisturbance,
+    StepDisturbance,
+)
+from .sim.scenarios import SCENARIOS, Scenario, get_scenario
+from .sim.simulate import simulate
+from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
+from .studies.compare import CONTROLLERS, Comparison, compare
+from .studies.monte_carlo import MonteCarloResult, monte_carlo
+from .studies.uncertainty import (
     Fixed,
     LogNormal,
     Normal,
@@ -66,31 +63,102 @@ from .uncertainty import (
     TruncatedNormal,
     Uniform,
 )
-from .viewer import Viewer, animate, export_html, show
+from .viz.batch_plots import plot_error_envelope, plot_metric_distributions
+from .viz.viewer import Viewer, animate, export_html, show
+
+_compat.install()
+
+
+def __getattr__(name: str) -> Any:
+    """Old module attributes of 0.1 (``pf.batch``, ``pf.viewer``, ...), with a warning."""
+    if name in _compat.MOVED:
+        return _compat.module_attribute(name)
+    raise AttributeError(f"module 'puma_fuzzy' has no attribute {name!r}")
+
 
 __version__ = "0.1.0"
 
 __all__ = [
     # errors
-    "ConfigurationError", "DivergenceError", "FuzzyError", "InputError",
-    "MissingDependencyError", "ModelError", "PumaFuzzyError", "ViewerError", "errors",
+    "ConfigurationError",
+    "DivergenceError",
+    "FuzzyError",
+    "InputError",
+    "MissingDependencyError",
+    "ModelError",
+    "PumaFuzzyError",
+    "ViewerError",
+    "errors",
+    # subpackages, in the order data flows
+    "model",
+    "fuzzy",
+    "control",
+    "sim",
+    "results",
+    "studies",
+    "viz",
     # robot model
-    "PUMA_URDF", "Puma600Parameters", "Robot", "UnknownParameterError", "load_puma",
-    "load_robot", "puma600_urdf",
+    "PUMA_URDF",
+    "Puma600Parameters",
+    "Robot",
+    "UnknownParameterError",
+    "load_puma",
+    "load_robot",
+    "puma600_urdf",
     # fuzzy engine and gain schedulers
-    "FuzzyGainScheduler", "FuzzySystem", "FuzzyVariable", "Rule", "fuzzy", "paper_fis",
-    "paper_scheduler", "zhao_fis", "zhao_scheduler",
+    "FuzzyGainScheduler",
+    "FuzzySystem",
+    "FuzzyVariable",
+    "Rule",
+    "fuzzy",
+    "paper_fis",
+    "paper_scheduler",
+    "zhao_fis",
+    "zhao_scheduler",
     # closed-loop simulation, controllers, scenarios, comparison
-    "CONTROLLERS", "CallableDisturbance", "CallableTrajectory", "Comparison",
-    "ComputedTorqueController", "MeasurementNoise", "Metrics", "PDGravityController",
-    "PaperTrajectory", "QuinticTrajectory", "SCENARIOS", "Scenario", "SimulationResult",
-    "SinusoidDisturbance", "StepDisturbance", "classical_ctc", "compare", "compute_metrics",
-    "fuzzy_ctc", "get_scenario", "max_gain_ctc", "pd_gravity", "simulate",
+    "CONTROLLERS",
+    "CallableDisturbance",
+    "CallableTrajectory",
+    "Comparison",
+    "ComputedTorqueController",
+    "MeasurementNoise",
+    "Metrics",
+    "PDGravityController",
+    "PaperTrajectory",
+    "QuinticTrajectory",
+    "SCENARIOS",
+    "Scenario",
+    "SimulationResult",
+    "SinusoidDisturbance",
+    "StepDisturbance",
+    "classical_ctc",
+    "compare",
+    "compute_metrics",
+    "fuzzy_ctc",
+    "get_scenario",
+    "max_gain_ctc",
+    "pd_gravity",
+    "simulate",
     # meshcat viewer
-    "Viewer", "animate", "export_html", "show", "viewer",
+    "Viewer",
+    "animate",
+    "export_html",
+    "show",
     # batch simulation and Monte Carlo
-    "BatchDynamics", "BatchInterrupted", "BatchResult", "Fixed", "LogNormal",
-    "MonteCarloResult", "Normal", "ParameterTable", "PlantUncertainty", "TruncatedNormal",
-    "Uniform", "batch", "monte_carlo", "plot_error_envelope", "plot_metric_distributions",
-    "simulate_batch", "stack_models", "uncertainty",
+    "BatchDynamics",
+    "BatchInterrupted",
+    "BatchResult",
+    "Fixed",
+    "LogNormal",
+    "MonteCarloResult",
+    "Normal",
+    "ParameterTable",
+    "PlantUncertainty",
+    "TruncatedNormal",
+    "Uniform",
+    "monte_carlo",
+    "plot_error_envelope",
+    "plot_metric_distributions",
+    "simulate_batch",
+    "stack_models",
 ]

@@ -7,7 +7,7 @@ Subcommands:
 - ``compare``: every controller on one or more scenarios; writes ``metrics.json``,
   ``metrics.csv`` and PNG figures (Figure 3 layout, gains, torques, settling bars) to
   ``--out DIR`` and prints the table and the plain-words verdicts.
-- ``animate``: a saved result as a standalone meshcat HTML page (needs puma_fuzzy.viewer).
+- ``animate``: a saved result as a standalone meshcat HTML page (needs puma_fuzzy.viz.viewer).
 
 Errors of the toolkit print ``error: ...`` and exit with status 2.
 """
@@ -36,7 +36,7 @@ def _say(quiet: bool, *msg: Any) -> None:
 
 
 def _scenario(name: str, args: argparse.Namespace) -> Any:
-    from .scenarios import get_scenario
+    from .sim.scenarios import get_scenario
 
     sc = get_scenario(name)
     changes = {}
@@ -112,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
-    from .scenarios import SCENARIOS
+    from .sim.scenarios import SCENARIOS
 
     for name, sc in SCENARIOS.items():
         print(f"{name:<12} {sc.description}")
@@ -120,9 +120,9 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .compare import make_controller
-    from .metrics import compute_metrics
-    from .robot import load_puma
+    from .model.puma import load_puma
+    from .results.metrics import compute_metrics
+    from .studies.compare import make_controller
 
     sc = _scenario(args.scenario, args)
     model = load_puma()
@@ -148,7 +148,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.csv:
         print(f"wrote {res.to_csv(args.csv)}")
     if args.plot:
-        from .plotting import plot_figure3
+        from .viz.plotting import plot_figure3
 
         fig = plot_figure3({ctrl.name: res})
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
@@ -158,10 +158,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare
-    from .plotting import plot_figure3, plot_gains, plot_settling, plot_torques
-    from .robot import load_puma
-    from .scenarios import scenario_names
+    from .model.puma import load_puma
+    from .sim.scenarios import scenario_names
+    from .studies.compare import compare
+    from .viz.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
 
     names = args.scenario or ["paper"]
     if "all" in names:
@@ -236,19 +236,19 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_animate(args: argparse.Namespace) -> int:
-    from .result import SimulationResult
+    from .results.result import SimulationResult
 
     try:
-        viewer = importlib.import_module("puma_fuzzy.viewer")
+        viewer = importlib.import_module("puma_fuzzy.viz.viewer")
     except ImportError as exc:
         raise MissingDependencyError(
-            f"`puma-fuzzy animate` needs puma_fuzzy.viewer (meshcat), which could not be "
+            f"`puma-fuzzy animate` needs puma_fuzzy.viz.viewer (meshcat), which could not be "
             f"imported: {exc}; install meshcat (`pip install meshcat`)"
         ) from exc
     export = getattr(viewer, "export_html", None)
     if export is None:
         raise MissingDependencyError(
-            "puma_fuzzy.viewer has no export_html(); update puma_fuzzy to animate results"
+            "puma_fuzzy.viz.viewer has no export_html(); update puma_fuzzy to animate results"
         )
     res = SimulationResult.load(args.result)
     path = export(res, args.html, speed=args.speed)

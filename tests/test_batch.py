@@ -17,14 +17,15 @@ import pinocchio as pin
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.batch import BatchInterrupted, simulate_batch
-from puma_fuzzy.batch_dynamics import BatchDynamics, stack_models
-from puma_fuzzy.controllers import classical_ctc, fuzzy_ctc, pd_gravity
-from puma_fuzzy.disturbances import SinusoidDisturbance, StepDisturbance
+from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc, pd_gravity
 from puma_fuzzy.errors import ConfigurationError, DivergenceError, InputError, ModelError
-from puma_fuzzy.metrics import compute_metrics
-from puma_fuzzy.simulate import simulate
-from puma_fuzzy.trajectory import PaperTrajectory
+from puma_fuzzy.model.batch_dynamics import BatchDynamics, stack_models
+from puma_fuzzy.results.batch_result import BatchInterrupted
+from puma_fuzzy.results.metrics import compute_metrics
+from puma_fuzzy.sim.batch import simulate_batch
+from puma_fuzzy.sim.disturbances import SinusoidDisturbance, StepDisturbance
+from puma_fuzzy.sim.simulate import simulate
+from puma_fuzzy.sim.trajectory import PaperTrajectory
 
 T_FINAL = 0.6  # s: short runs keep the file fast; the transient below fits inside
 DT = 1e-3
@@ -278,7 +279,7 @@ def test_scheduler_scale_factors_per_plant(puma, plants):
         progress=False,
     )
     for i in (1, 5):
-        ref_ctrl = pf.controllers.ComputedTorqueController(
+        ref_ctrl = pf.control.controllers.ComputedTorqueController(
             puma, scheduler=_ScaledScheduler(ctrl.scheduler, kp_scale[i], kv_scale[i])
         )
         single = simulate(plants[i], ref_ctrl, PaperTrajectory(), T_FINAL, DT, quiet=True)
@@ -338,7 +339,7 @@ def test_metrics_equal_compute_metrics_of_single_runs(puma, plants):
         single = simulate(p, ctrl, PaperTrajectory(), T_FINAL, DT, quiet=True)
         ref = compute_metrics(single, band=band, transient=TRANSIENT)
         got = res.plant_metrics(i)
-        for name in pf.batch.METRIC_NAMES:
+        for name in pf.results.batch_result.METRIC_NAMES:
             np.testing.assert_allclose(
                 getattr(got, name), getattr(ref, name), rtol=1e-11, atol=1e-14, err_msg=name
             )
@@ -368,7 +369,7 @@ def test_decimated_and_float32_logs(puma, plants):
     assert dec.q.dtype == np.float32 and set(dec.signals) == {"q", "tau"}
     np.testing.assert_allclose(dec.q, full.q[::7], rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(dec.tau, full.tau[::7], rtol=1e-6, atol=1e-4)
-    for name in pf.batch.METRIC_NAMES:  # metrics are full rate whatever is logged
+    for name in pf.results.batch_result.METRIC_NAMES:  # metrics are full rate whatever is logged
         np.testing.assert_allclose(dec.metrics[name], full.metrics[name], rtol=1e-13)
     with pytest.raises(AttributeError, match="was not logged"):
         dec.Kp  # noqa: B018
@@ -393,8 +394,8 @@ def test_log_budget_refused_before_running(puma, plants):
 def test_memory_for_1000_plants_10_s_is_inside_2_gb():
     """The issue's memory case, computed from the layout (T, B, n) without running it."""
     T, B, n = 10_001, 1000, 3
-    float32_all = T * B * n * 4 * len(pf.batch.SIGNALS)
-    assert float32_all < pf.batch.DEFAULT_MAX_LOG_BYTES < 2e9
+    float32_all = T * B * n * 4 * len(pf.results.batch_result.SIGNALS)
+    assert float32_all < pf.sim.batch.DEFAULT_MAX_LOG_BYTES < 2e9
 
 
 # ---------------------------------------------------------------------------- bad input
@@ -511,7 +512,7 @@ def test_interrupt_keeps_what_was_computed(puma, plants, mode):
     full = simulate_batch(
         plants, base, "paper", T_FINAL, DT, workers=1, transient=TRANSIENT, progress=False
     )
-    ctrl = pf.controllers.ComputedTorqueController(
+    ctrl = pf.control.controllers.ComputedTorqueController(
         puma, scheduler=_InterruptingScheduler(base.scheduler, after=251)
     )
     kw = dict(workers=1, transient=TRANSIENT, progress=False, on_interrupt=mode)
@@ -561,8 +562,8 @@ def test_ctrl_c_stops_forked_workers(puma, plants):
 def test_forked_workers_survive_numba_parallel_in_the_parent(puma, plants, monkeypatch):
     """numba's OpenMP layer kills a forked child that launches a parallel kernel after the
     parent did; workers therefore call the scheduler in blocks below the threshold."""
+    import puma_fuzzy.control.scheduler as sched_mod
     import puma_fuzzy.fuzzy.system as fsys
-    import puma_fuzzy.scheduler as sched_mod
 
     monkeypatch.setattr(sched_mod, "PARALLEL_THRESHOLD", 30)
     monkeypatch.setattr(fsys, "PARALLEL_THRESHOLD", 30)
@@ -575,7 +576,7 @@ def test_forked_workers_survive_numba_parallel_in_the_parent(puma, plants, monke
     one = simulate_batch(
         many, ctrl, "paper", 0.35, DT, workers=1, log_every=0, transient=0.2, progress=False
     )
-    for name in pf.batch.METRIC_NAMES:
+    for name in pf.results.batch_result.METRIC_NAMES:
         np.testing.assert_array_equal(two.metrics[name], one.metrics[name])
 
 

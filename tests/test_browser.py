@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from conftest import IN_CI
 
-from puma_fuzzy import viewer as V
-from puma_fuzzy._meshcat_server import MeshcatServer
+from puma_fuzzy.viz import viewer as V
+from puma_fuzzy.viz._meshcat_server import MeshcatServer
 
 pytestmark = pytest.mark.browser
 
@@ -28,9 +28,15 @@ REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "test-artifacts" / "browser"
 CHROMIUM = os.environ.get("PUMA_FUZZY_CHROMIUM", "/usr/bin/chromium")
 FLAGS = [
-    "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
-    "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-sandbox",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-dev-shm-usage",
 ]
 SIZE = {"width": 800, "height": 600}
 
@@ -58,8 +64,11 @@ def context(tmp_path_factory):
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM,
-            headless=True, args=FLAGS, viewport=SIZE,
+            str(tmp_path_factory.mktemp("chromium-profile")),
+            executable_path=CHROMIUM,
+            headless=True,
+            args=FLAGS,
+            viewport=SIZE,
         )
         yield ctx
         ctx.close()
@@ -90,7 +99,8 @@ def motion(nq: int, seed: int, T: int = 301, t_final: float = 2.0):
 def wait_for_scene(page, n_clips: int) -> None:
     page.wait_for_function(
         "n => window.viewer && viewer.animator && viewer.animator.actions.length === n",
-        arg=n_clips, timeout=30_000,
+        arg=n_clips,
+        timeout=30_000,
     )
 
 
@@ -230,6 +240,10 @@ def test_live_viewer_draws_animates_and_closes(page, puma):
         server.stop()
     assert not server.running
     page.wait_for_timeout(200)
-    assert page.evaluate(
-        "url => fetch(url).then(() => 'open', () => 'closed')", f"http://127.0.0.1:{port}/static/"
-    ) == "closed"
+    assert (
+        page.evaluate(
+            "url => fetch(url).then(() => 'open', () => 'closed')",
+            f"http://127.0.0.1:{port}/static/",
+        )
+        == "closed"
+    )

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from puma_fuzzy import cli
-from puma_fuzzy.result import SimulationResult
+from puma_fuzzy.results.result import SimulationResult
 
 
 def test_compare_writes_the_files_it_promises(tmp_path, capsys):
@@ -47,7 +47,7 @@ def test_compare_writes_the_files_it_promises(tmp_path, capsys):
     assert saved.n_samples == 601
     np.testing.assert_allclose(saved.t[-1], 0.6)
     # the JSON holds the same numbers as the saved run
-    from puma_fuzzy.metrics import compute_metrics
+    from puma_fuzzy.results.metrics import compute_metrics
 
     m = compute_metrics(saved, transient=0.3)
     np.testing.assert_allclose(doc["rows"][1]["peak_torque"], m.peak_torque)
@@ -122,13 +122,13 @@ def test_animate_without_viewer_says_what_is_missing(monkeypatch, capsys, tmp_pa
     real = cli.importlib.import_module
 
     def fake(name, *a, **k):
-        if name == "puma_fuzzy.viewer":
+        if name == "puma_fuzzy.viz.viewer":
             raise ImportError("No module named 'meshcat'")
         return real(name, *a, **k)
 
     monkeypatch.setattr(cli.importlib, "import_module", fake)
     assert cli.main(["animate", "r.npz", "--html", str(tmp_path / "a.html")]) == 2
-    assert "needs puma_fuzzy.viewer (meshcat)" in capsys.readouterr().err
+    assert "needs puma_fuzzy.viz.viewer (meshcat)" in capsys.readouterr().err
 
 
 def test_bad_choice_is_argparse_error(capsys):

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from puma_fuzzy.compare import compare, make_controller
+from puma_fuzzy.control.scheduler import paper_scheduler
 from puma_fuzzy.errors import ConfigurationError
-from puma_fuzzy.scenarios import SCENARIOS
-from puma_fuzzy.scheduler import paper_scheduler
+from puma_fuzzy.sim.scenarios import SCENARIOS
+from puma_fuzzy.studies.compare import compare, make_controller
 
 BAND = np.deg2rad(0.1)
 

@@ -2,7 +2,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from puma_fuzzy.controllers import (
+from puma_fuzzy.control.controllers import (
     PAPER_KP,
     PAPER_KV,
     ComputedTorqueController,

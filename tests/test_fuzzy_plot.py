@@ -42,11 +42,20 @@ def test_plot_response_curve_and_map():
 
 
 def test_plot_response_refuses_three_inputs():
-    v = [FuzzyVariable(f"x{i}", (-1, 1), {"a": paper_fis().inputs[0].sets["Z"],
-                                          "b": paper_fis().inputs[0].sets["P"],
-                                          "c": paper_fis().inputs[0].sets["N"],
-                                          "d": paper_fis().inputs[0].sets["SP"],
-                                          "e": paper_fis().inputs[0].sets["SN"]}) for i in range(3)]
+    v = [
+        FuzzyVariable(
+            f"x{i}",
+            (-1, 1),
+            {
+                "a": paper_fis().inputs[0].sets["Z"],
+                "b": paper_fis().inputs[0].sets["P"],
+                "c": paper_fis().inputs[0].sets["N"],
+                "d": paper_fis().inputs[0].sets["SP"],
+                "e": paper_fis().inputs[0].sets["SN"],
+            },
+        )
+        for i in range(3)
+    ]
     fis = FuzzySystem(v, paper_fis().output, [Rule({"x0": "a"}, "Z")], empty_value=0.0)
     with pytest.raises(FuzzyError, match="1 or 2 inputs"):
         plot_response(fis)

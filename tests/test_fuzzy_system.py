@@ -29,8 +29,10 @@ BRUTE_N = 1_000_000  # intervals of the brute-force trapezoid rule
 # ---- random systems, described by parameters both sides build from --------------------
 def _random_output_sets(rng, k):
     """k continuous sets inside [-1, 1] (slopes <= 10) plus two shoulders at the ends."""
-    specs = [("tri", [-1.0, -1.0, float(rng.uniform(-0.8, -0.2))]),
-             ("tri", [float(rng.uniform(0.2, 0.8)), 1.0, 1.0])]
+    specs = [
+        ("tri", [-1.0, -1.0, float(rng.uniform(-0.8, -0.2))]),
+        ("tri", [float(rng.uniform(0.2, 0.8)), 1.0, 1.0]),
+    ]
     while len(specs) < k:
         p = np.sort(rng.uniform(-1, 1, 4))
         if np.min(np.diff(p)) < 0.1:
@@ -68,9 +70,7 @@ def _build(in_specs, out_specs, rules, **options):
         for v, specs in enumerate(in_specs)
     ]
     out = FuzzyVariable("u", (-1.0, 1.0), {f"o{k}": _mf(sp) for k, sp in enumerate(out_specs)})
-    rule_objs = [
-        Rule({f"x{v}": f"s{j}" for v, j in enumerate(ante)}, f"o{c}") for ante, c in rules
-    ]
+    rule_objs = [Rule({f"x{v}": f"s{j}" for v, j in enumerate(ante)}, f"o{c}") for ante, c in rules]
     return FuzzySystem(inputs, out, rule_objs, **options)
 
 
@@ -123,8 +123,9 @@ def test_exact_centroid_equals_brute_force_integral(rng, n_in, and_method):
 
 def test_paper_fis_reaches_five_sixths_at_the_ends():
     fis = paper_fis()
-    np.testing.assert_allclose(fis.evaluate(np.array([[1.0], [-1.0], [0.0]])), [5 / 6, -5 / 6, 0],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        fis.evaluate(np.array([[1.0], [-1.0], [0.0]])), [5 / 6, -5 / 6, 0], atol=1e-15
+    )
 
 
 def test_discretised_centroid_converges_to_exact(rng):
@@ -147,13 +148,15 @@ def test_aggregate_vertices_are_exact_and_integrate_to_the_centroid(rng):
         x = rng.uniform(-1, 1, 2)
         W = _reference_strengths(in_specs, out_specs, rules, x)
         y, A = fis.aggregate(x)
-        ref = np.max([np.minimum(w, _sk(sp, y)) for sp, w in zip(out_specs, W, strict=True)],
-                     axis=0)
+        ref = np.max(
+            [np.minimum(w, _sk(sp, y)) for sp, w in zip(out_specs, W, strict=True)], axis=0
+        )
         np.testing.assert_allclose(A, ref, atol=1e-12)
         # A is linear between vertices, so the midpoints must agree too
         mid = 0.5 * (y[1:] + y[:-1])
-        ref_mid = np.max([np.minimum(w, _sk(sp, mid)) for sp, w in zip(out_specs, W, strict=True)],
-                         axis=0)
+        ref_mid = np.max(
+            [np.minimum(w, _sk(sp, mid)) for sp, w in zip(out_specs, W, strict=True)], axis=0
+        )
         np.testing.assert_allclose(0.5 * (A[1:] + A[:-1]), ref_mid, atol=1e-12)
         area = np.trapezoid(A, y)
         y0, y1, a0, a1 = y[:-1], y[1:], A[:-1], A[1:]
@@ -234,8 +237,9 @@ def test_gaussian_inputs_and_discretised_gaussian_outputs():
     grid = np.linspace(0, 1, 2001)
     xi = 0.2
     mu_lo, mu_hi = fuzz.gaussmf(np.array([xi]), -1, 0.5)[0], fuzz.gaussmf(np.array([xi]), 1, 0.5)[0]
-    A = np.maximum(np.minimum(mu_lo, fuzz.gaussmf(grid, 0, 0.2)),
-                   np.minimum(mu_hi, fuzz.gaussmf(grid, 1, 0.2)))
+    A = np.maximum(
+        np.minimum(mu_lo, fuzz.gaussmf(grid, 0, 0.2)), np.minimum(mu_hi, fuzz.gaussmf(grid, 1, 0.2))
+    )
     assert fis.evaluate([xi]) == pytest.approx(fuzz.defuzz(grid, A, "centroid"), abs=1e-9)
 
 

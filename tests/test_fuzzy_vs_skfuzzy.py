@@ -93,7 +93,8 @@ def test_zhao_system_matches_skfuzzy_control_simulation(rng, gain, table):
     k = _sk_variable(ctrl.Consequent, fis.output, uni_out)
     rules = [
         ctrl.Rule(e[ZHAO_SETS[i]] & de[ZHAO_SETS[j]], k[table[i][j]])
-        for i in range(7) for j in range(7)
+        for i in range(7)
+        for j in range(7)
     ]
     sim = ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
     X = rng.uniform(-1, 1, (100, 2))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from puma_fuzzy.errors import ConfigurationError, InputError
-from puma_fuzzy.metrics import (
+from puma_fuzzy.results.metrics import (
     compute_metrics,
     iae,
     itae,
@@ -10,7 +10,7 @@ from puma_fuzzy.metrics import (
     settling_time,
     total_variation,
 )
-from puma_fuzzy.result import SimulationResult
+from puma_fuzzy.results.result import SimulationResult
 
 T = np.linspace(0.0, 10.0, 100_001)  # dt = 1e-4 s
 

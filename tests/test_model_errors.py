@@ -7,8 +7,8 @@ import pytest
 
 import puma_fuzzy
 from puma_fuzzy import InputError, ModelError, PumaFuzzyError, UnknownParameterError
-from puma_fuzzy.puma600 import Puma600Parameters, puma600_urdf
-from puma_fuzzy.urdf_check import check_urdf_text
+from puma_fuzzy.model.puma600 import Puma600Parameters, puma600_urdf
+from puma_fuzzy.model.urdf_check import check_urdf_text
 
 GOOD = puma600_urdf()
 LINK3_INERTIA = GOOD[GOOD.index('<link name="link3">') :].split("<inertia ", 1)[1].split("/>")[0]

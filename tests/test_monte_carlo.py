@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.batch import METRIC_NAMES, monte_carlo
-from puma_fuzzy.controllers import fuzzy_ctc
+from puma_fuzzy.control.controllers import fuzzy_ctc
 from puma_fuzzy.errors import ConfigurationError, InputError
-from puma_fuzzy.uncertainty import (
+from puma_fuzzy.results.batch_result import METRIC_NAMES
+from puma_fuzzy.studies.monte_carlo import monte_carlo
+from puma_fuzzy.studies.uncertainty import (
     Fixed,
     LogNormal,
     Normal,

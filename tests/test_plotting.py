@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from puma_fuzzy.controllers import ComputedTorqueController, classical_ctc
+from puma_fuzzy.control.controllers import ComputedTorqueController, classical_ctc
 from puma_fuzzy.errors import ConfigurationError
-from puma_fuzzy.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
-from puma_fuzzy.simulate import simulate
-from puma_fuzzy.trajectory import PaperTrajectory
+from puma_fuzzy.sim.simulate import simulate
+from puma_fuzzy.sim.trajectory import PaperTrajectory
+from puma_fuzzy.viz.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
 
 
 class RampScheduler:
@@ -62,8 +62,8 @@ def test_gains_and_torques(runs, puma):
 def test_settling_bars(puma):
     import dataclasses
 
-    from puma_fuzzy.compare import compare
-    from puma_fuzzy.scenarios import SCENARIOS
+    from puma_fuzzy.sim.scenarios import SCENARIOS
+    from puma_fuzzy.studies.compare import compare
 
     sc = dataclasses.replace(SCENARIOS["friction"], t_final=1.0, transient=0.5)
     cmp = compare([sc], ["ctc", "pd_g"], model=puma, equal_peak=False)

@@ -10,8 +10,8 @@ import pinocchio as pin
 import pytest
 
 import puma_fuzzy
-from puma_fuzzy import puma600
-from puma_fuzzy.puma600 import Puma600Parameters, puma600_urdf
+from puma_fuzzy.model import puma600
+from puma_fuzzy.model.puma600 import Puma600Parameters, puma600_urdf
 
 # Table I of the paper (values typed from the paper, not from our code).
 TABLE_I_MASSES = {"link1": 10.521, "link2": 10.236, "link3": 8.767}  # kg

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from puma_fuzzy.errors import InputError, MissingDependencyError
-from puma_fuzzy.result import ARRAY_FIELDS, SimulationResult
+from puma_fuzzy.results.result import ARRAY_FIELDS, SimulationResult
 
 
 def _result(rng, T=51, n=3):

@@ -4,11 +4,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from puma_fuzzy.compare import make_controller
-from puma_fuzzy.disturbances import StepDisturbance
 from puma_fuzzy.errors import ConfigurationError
-from puma_fuzzy.scenarios import SCENARIOS, Scenario, get_scenario, scenario_names
-from puma_fuzzy.trajectory import PaperTrajectory
+from puma_fuzzy.sim.disturbances import StepDisturbance
+from puma_fuzzy.sim.scenarios import SCENARIOS, Scenario, get_scenario, scenario_names
+from puma_fuzzy.sim.trajectory import PaperTrajectory
+from puma_fuzzy.studies.compare import make_controller
 
 
 def _links_mass(robot):

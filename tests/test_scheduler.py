@@ -86,8 +86,10 @@ def test_paper_gains_do_not_decrease_with_the_error_magnitude(e, scale):
 
 
 @settings(max_examples=30, deadline=None)
-@given(E=arrays(np.float64, (7, 3), elements=st.floats(-1, 1)),
-       D=arrays(np.float64, (7, 3), elements=st.floats(-5, 5)))
+@given(
+    E=arrays(np.float64, (7, 3), elements=st.floats(-1, 1)),
+    D=arrays(np.float64, (7, 3), elements=st.floats(-5, 5)),
+)
 def test_batch_equals_a_loop_over_states(E, D):
     for s in (PAPER, ZHAO):
         Kp, Kv = s.gains(E, D)
@@ -139,7 +141,7 @@ def test_large_batches_use_the_parallel_path_with_identical_results(rng):
     E = rng.normal(scale=0.1, size=(3000, 3))
     D = rng.normal(scale=1.0, size=(3000, 3))
     Kp, Kv = PAPER.gains(E, D)  # 9000 >= threshold: parallel kernel
-    parts = [PAPER.gains(E[i:i + 500], D[i:i + 500]) for i in range(0, 3000, 500)]
+    parts = [PAPER.gains(E[i : i + 500], D[i : i + 500]) for i in range(0, 3000, 500)]
     np.testing.assert_array_equal(Kp, np.concatenate([p[0] for p in parts]))
     np.testing.assert_array_equal(Kv, np.concatenate([p[1] for p in parts]))
 
@@ -154,8 +156,9 @@ def test_lists_and_non_contiguous_arrays_are_accepted():
 
 def test_discretised_scheduler_is_close_to_the_exact_one(rng):
     e = rng.uniform(-0.2, 0.2, 3)
-    np.testing.assert_allclose(paper_scheduler(n_points=2001).gains(e, e)[0],
-                               PAPER.gains(e, e)[0], atol=1e-3)
+    np.testing.assert_allclose(
+        paper_scheduler(n_points=2001).gains(e, e)[0], PAPER.gains(e, e)[0], atol=1e-3
+    )
 
 
 # ---- bad input ------------------------------------------------------------------------
@@ -164,8 +167,11 @@ def test_discretised_scheduler_is_close_to_the_exact_one(rng):
     [
         ([0.0, np.nan, 0.0], [0.0, 0.0, 0.0], "e must be finite; got nan at index 1"),
         ([0.0, 0.0, 0.0], [[0, 0, 0], [0, np.inf, 0]], "same shape"),
-        ([[0, 0, 0], [0, 0, 0]], [[0, 0, 0], [0, -np.inf, 0]],
-         r"edot must be finite; got -inf at index \(1, 1\)"),
+        (
+            [[0, 0, 0], [0, 0, 0]],
+            [[0, 0, 0], [0, -np.inf, 0]],
+            r"edot must be finite; got -inf at index \(1, 1\)",
+        ),
         ([0.0, 0.0], [0.0, 0.0], r"e must have shape \(3,\)"),
         (np.zeros((2, 2, 3)), np.zeros((2, 2, 3)), r"\(B, 3\)"),
         (0.0, 0.0, "e must have shape"),

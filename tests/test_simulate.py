@@ -4,11 +4,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from puma_fuzzy.controllers import classical_ctc
-from puma_fuzzy.disturbances import MeasurementNoise, SinusoidDisturbance, StepDisturbance
+from puma_fuzzy.control.controllers import classical_ctc
 from puma_fuzzy.errors import ConfigurationError, DivergenceError, InputError
-from puma_fuzzy.simulate import simulate
-from puma_fuzzy.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
+from puma_fuzzy.sim.disturbances import MeasurementNoise, SinusoidDisturbance, StepDisturbance
+from puma_fuzzy.sim.simulate import simulate
+from puma_fuzzy.sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
 
 KP, KV = 300.0, 35.0
 L1, L2 = -15.0, -20.0  # roots of s^2 + 35 s + 300
@@ -181,7 +181,7 @@ def test_bad_arguments(puma):
 
 
 def test_progress_bar_only_when_long(puma, monkeypatch, capsys):
-    sim_mod = importlib.import_module("puma_fuzzy.simulate")  # the module, not the function
+    sim_mod = importlib.import_module("puma_fuzzy.sim.simulate")  # the module, not the function
     monkeypatch.setattr(sim_mod, "_PROGRESS_SECONDS", 0.0)
     simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.01, 1e-3)
     assert "simulate CTC" in capsys.readouterr().err
@@ -190,8 +190,8 @@ def test_progress_bar_only_when_long(puma, monkeypatch, capsys):
 
 
 def test_fuzzy_divergence_is_a_divergence_error_not_a_scheduler_error(puma):
-    from puma_fuzzy.controllers import fuzzy_ctc
-    from puma_fuzzy.scheduler import paper_scheduler
+    from puma_fuzzy.control.controllers import fuzzy_ctc
+    from puma_fuzzy.control.scheduler import paper_scheduler
 
     wild = fuzzy_ctc(puma, paper_scheduler(3, Kp_min=1e6, Kp_max=1e7, Kv_min=1e3, Kv_max=1e4))
     with pytest.raises(DivergenceError, match="diverged at t=") as info:
@@ -225,7 +225,7 @@ def test_controller_joint_count_must_match_plant(puma, ur5):
 
 
 def test_disturbance_presets_and_noise():
-    from puma_fuzzy.disturbances import CallableDisturbance, sample_disturbance
+    from puma_fuzzy.sim.disturbances import CallableDisturbance, sample_disturbance
 
     step = StepDisturbance([1.0, -2.0], t_start=0.5, t_end=1.0)
     np.testing.assert_array_equal(step(np.array([0.49, 0.5, 0.99, 1.0]))[:, 1], [0, -2, -2, 0])

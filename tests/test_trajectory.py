@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from puma_fuzzy.errors import ConfigurationError, InputError
-from puma_fuzzy.trajectory import (
+from puma_fuzzy.sim.trajectory import (
     CallableTrajectory,
     PaperTrajectory,
     QuinticTrajectory,

@@ -21,14 +21,14 @@ import numpy as np
 import pytest
 
 import puma_fuzzy
-from puma_fuzzy import viewer as V
-from puma_fuzzy._meshcat_server import MeshcatServer
+from puma_fuzzy.viz import viewer as V
 from puma_fuzzy.errors import (
     ConfigurationError,
     InputError,
     MissingDependencyError,
     ViewerError,
 )
+from puma_fuzzy.viz._meshcat_server import MeshcatServer
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -53,8 +53,7 @@ def ur5():
 @pytest.fixture(scope="module")
 def puma_urdf():
     yourdfpy = pytest.importorskip("yourdfpy")
-    return yourdfpy.URDF.load(str(puma_fuzzy.PUMA_URDF), load_meshes=False,
-                              build_scene_graph=True)
+    return yourdfpy.URDF.load(str(puma_fuzzy.PUMA_URDF), load_meshes=False, build_scene_graph=True)
 
 
 def _animations(commands):
@@ -69,11 +68,13 @@ def _track(clip, name):
 
 def _rotation_of_quat_xyzw(x, y, z, w):
     """Rotation matrix of a unit quaternion (x, y, z, w) (three.js order), written out."""
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 # ------------------------------------------------------------------ lazy, optional
@@ -81,8 +82,14 @@ def _rotation_of_quat_xyzw(x, y, z, w):
 
 def test_importing_the_toolkit_does_not_import_meshcat():
     code = "import sys, puma_fuzzy; print('meshcat' in sys.modules, 'zmq' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        check=True,
+    )
     assert out.stdout.split() == ["False", "False"]
 
 
@@ -408,7 +415,7 @@ def test_shared_server_is_reused_and_stopped(puma):
 _CHILD = textwrap.dedent(
     """
     import json, sys, time
-    from puma_fuzzy import viewer
+    from puma_fuzzy.viz import viewer
     srv = viewer.start_server()
     viewer.Viewer().show(__import__("puma_fuzzy").load_puma())
     print(json.dumps({"pid": srv.pid, "ports": [srv.web_port, srv.zmq_port],
@@ -444,7 +451,10 @@ def test_no_server_process_or_port_survives_its_python(ending):
     """
     proc = subprocess.Popen(
         [sys.executable, "-c", _CHILD, "exit" if ending == "normal exit" else "wait"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=REPO,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
         env={**os.environ, "PYTHONPATH": str(REPO)},
     )
     info = json.loads(proc.stdout.readline())
@@ -486,8 +496,14 @@ def test_no_server_process_or_port_survives_its_python(ending):
 def test_cli_animate_writes_the_standalone_page(puma, tmp_path, capsys):
     from puma_fuzzy.cli import main
 
-    result = puma_fuzzy.simulate(puma, puma_fuzzy.classical_ctc(puma), puma_fuzzy.PaperTrajectory(),
-                                 t_final=0.5, dt=1e-3, quiet=True)
+    result = puma_fuzzy.simulate(
+        puma,
+        puma_fuzzy.classical_ctc(puma),
+        puma_fuzzy.PaperTrajectory(),
+        t_final=0.5,
+        dt=1e-3,
+        quiet=True,
+    )
     saved = result.save(tmp_path / "run.npz")
     out = tmp_path / "run.html"
     assert main(["animate", str(saved), "--html", str(out), "--speed", "0.5"]) == 0
@@ -495,7 +511,7 @@ def test_cli_animate_writes_the_standalone_page(puma, tmp_path, capsys):
     text = out.read_text()
     expected = V.Viewer(live=False).animate(result, puma, speed=0.5)
     assert expected.duration == pytest.approx(1.0)  # 0.5 s simulated at half speed
-    blobs = text[text.index("var puma_fuzzy_scene = ["):].split("];")[0]
+    blobs = text[text.index("var puma_fuzzy_scene = [") :].split("];")[0]
     assert blobs.count('"') == 2 * len(expected.recorded_commands())
     assert main(["animate", str(saved), "--html", str(tmp_path / "run.png")]) == 2
     assert "must end in .html" in capsys.readouterr().err

@@ -782,7 +782,7 @@ def _unpack(Fa, Ia):
     b = a + Ia[1]
     c = b + Ia[2]
     d = 6 + Ia[3]
-    return Fa[:a], Ia[6:d], Fa[a:b], Ia[d:d + Ia[4]], Fa[b:c], Ia[5]
+    return Fa[:a], Ia[6:d], Fa[a:b], Ia[d : d + Ia[4]], Fa[b:c], Ia[5]
 
 
 @njit(cache=True, error_model="numpy")
@@ -794,9 +794,7 @@ def schedule_serial(Fa, Ia, e, edot, out):
     Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
     N = e.size
     o = out.reshape(2 * N)
-    st, i = _schedule_range(
-        Fp, Ip, Fv, Iv, e.reshape(N), edot.reshape(N), P, n, o[:N], o[N:], 0, N
-    )
+    st, i = _schedule_range(Fp, Ip, Fv, Iv, e.reshape(N), edot.reshape(N), P, n, o[:N], o[N:], 0, N)
     return -1 if st == 0 else 4 * i + st
 
 

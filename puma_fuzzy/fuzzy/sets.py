@@ -56,8 +56,11 @@ class MembershipFunction:
         inner = (xs > lo) & (xs < hi)
         x_out = np.concatenate(([lo], xs[inner], [hi]))
         y_out = np.concatenate(
-            ([_limit(xs, ys, left, right, lo, "right")], ys[inner],
-             [_limit(xs, ys, left, right, hi, "left")])
+            (
+                [_limit(xs, ys, left, right, lo, "right")],
+                ys[inner],
+                [_limit(xs, ys, left, right, hi, "left")],
+            )
         )
         return x_out, y_out
 

@@ -226,13 +226,12 @@ class FuzzySystem:
             raise FuzzyError(f"and_method must be 'min' or 'prod'; got {and_method!r}")
         methods = ("centroid", "bisector", "mom", "som", "lom")
         if defuzzification not in methods:
-            raise FuzzyError(
-                f"defuzzification must be one of {methods}; got {defuzzification!r}"
-            )
+            raise FuzzyError(f"defuzzification must be one of {methods}; got {defuzzification!r}")
         if n_points is None and defuzzification != "centroid":
             n_points = 1001
         if n_points is not None and (
-            isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer))
+            isinstance(n_points, bool)
+            or not isinstance(n_points, (int, np.integer))
             or n_points < 2
         ):
             raise FuzzyError(f"n_points must be None (exact) or an integer >= 2; got {n_points!r}")
@@ -253,8 +252,11 @@ class FuzzySystem:
                 )
         self._F, self._I = self._compile()
         self._I_general = self._I  # the general kernel's arrays (the oracle of the table)
-        tab = _table.build_table(self, self._F, self._I) if (
-            tabulate and _table.eligible(self)) else None
+        tab = (
+            _table.build_table(self, self._F, self._I)
+            if (tabulate and _table.eligible(self))
+            else None
+        )
         if tab is not None:
             self._F, self._I = _table.attach(self._F, self._I, tab)
         self._frozen = True
@@ -361,8 +363,7 @@ class FuzzySystem:
             for vname, sname in rule.antecedent.items():
                 if vname not in in_pos:
                     raise FuzzyError(
-                        f"rule {r} ({rule}) names input {vname!r}; the inputs are "
-                        f"{list(in_pos)}"
+                        f"rule {r} ({rule}) names input {vname!r}; the inputs are {list(in_pos)}"
                     )
                 if (vname, sname) not in set_index:
                     raise FuzzyError(
@@ -419,8 +420,9 @@ class FuzzySystem:
         put_f(K.F_YD, yb - ya)
         slope = yb - ya
         # 1/slope, 0 for flat lines (a tiny floor keeps the kernel's products finite)
-        put_f(K.F_YINV, np.divide(1.0, slope, out=np.zeros_like(slope),
-                                  where=np.abs(slope) > 1e-200))
+        put_f(
+            K.F_YINV, np.divide(1.0, slope, out=np.zeros_like(slope), where=np.abs(slope) > 1e-200)
+        )
         put_i(K.O_ACTOFF, actoff)
         put_i(K.O_ACT, act)
         put_i(K.O_IV0, iv0)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .errors import ConfigurationError
+from ..errors import ConfigurationError
 
 __all__ = ["plot_figure3", "plot_gains", "plot_settling", "plot_torques"]
 

@@ -33,202 +33,22 @@ import signal
 import time as _time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from ._validation import finite_array, positive_time, state_array, whole_steps
-from .batch_dynamics import BatchDynamics, default_threads
+from .._validation import finite_array, positive_time, state_array, whole_steps
+from ..errors import ConfigurationError, DivergenceError, InputError
+from ..model.batch_dynamics import BatchDynamics, default_threads
+from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
+from ..results.metrics import DEFAULT_BAND, DEFAULT_TRANSIENT
 from .disturbances import sample_disturbance
-from .errors import ConfigurationError, DivergenceError, InputError
-from .metrics import DEFAULT_BAND, DEFAULT_TRANSIENT, Metrics
-from .result import SimulationResult
 from .trajectory import as_trajectory, sample_trajectory
 
-__all__ = [
-    "BatchInterrupted",
-    "BatchResult",
-    "METRIC_NAMES",
-    "MonteCarloResult",
-    "SIGNALS",
-    "monte_carlo",
-    "plot_error_envelope",
-    "plot_metric_distributions",
-    "simulate_batch",
-]
+__all__ = ["simulate_batch"]
 
-SIGNALS = ("q", "v", "a", "tau", "Kp", "Kv")  # per-plant signals that can be logged
-METRIC_NAMES = (
-    "rms_error",
-    "max_error",
-    "rms_error_after",
-    "max_error_after",
-    "iae",
-    "itae",
-    "settling_time",
-    "peak_torque",
-    "rms_torque",
-    "torque_variation",
-)
 _CHUNK = 100  # steps per chunk (metrics reduction, log copy, progress update)
 DEFAULT_MAX_LOG_BYTES = 1.0e9  # bytes: log budget before simulate_batch refuses (well inside 2 GB)
-
-
-class BatchInterrupted(KeyboardInterrupt):
-    """Ctrl-C during :func:`simulate_batch`; ``.result`` holds every step computed before it."""
-
-    def __init__(self, result: BatchResult):
-        super().__init__(
-            f"batch simulation interrupted at t={result.t_end:.6g} s after "
-            f"{result.n_steps} steps; the partial result is in .result"
-        )
-        self.result = result
-
-
-# ----------------------------------------------------------------------------- result
-@dataclass(frozen=True, eq=False)
-class BatchResult:
-    """Logged batch run. Per-plant arrays are (T, B, n); reference arrays (T, n).
-
-    Attributes:
-        t: logged times (s), (T,).
-        q_d, v_d, a_d: reference on ``t`` (rad, rad/s, rad/s^2).
-        signals: logged per-plant arrays by name (subset of :data:`SIGNALS`), (T, B, n), in
-            ``log_dtype``; empty for a metrics-only run.
-        tau_ext: disturbance on ``t`` (N m): (T, n) shared or (T, B, n) per plant.
-        metrics: each :data:`METRIC_NAMES` entry as a (B, n) float64 array, full rate.
-        band, transient: settings of the metrics (rad, s).
-        diverged: (B,) True where the plant diverged (``on_divergence="flag"``).
-        divergence_time: (B,) s, inf where the plant did not diverge.
-        n_steps: integrator steps completed (N for a complete run).
-        t_end: time of the last computed sample (s).
-        interrupted: True when Ctrl-C stopped the run early.
-        meta: settings (dt, control, controller, method, threads, wall_time, ...).
-
-    """
-
-    t: np.ndarray
-    q_d: np.ndarray
-    v_d: np.ndarray
-    a_d: np.ndarray
-    signals: dict[str, np.ndarray]
-    tau_ext: np.ndarray
-    metrics: dict[str, np.ndarray]
-    band: np.ndarray
-    transient: float
-    diverged: np.ndarray
-    divergence_time: np.ndarray
-    n_steps: int
-    t_end: float
-    interrupted: bool = False
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def n_plants(self) -> int:
-        """Number of plants B."""
-        return int(self.diverged.size)
-
-    @property
-    def n_joints(self) -> int:
-        """Number of joints n."""
-        return int(self.q_d.shape[1])
-
-    def __getattr__(self, name: str) -> np.ndarray:
-        signals = self.__dict__.get("signals", {})
-        if name in SIGNALS:
-            if name in signals:
-                return signals[name]
-            raise AttributeError(
-                f"signal {name!r} was not logged; pass signals=(..., {name!r}) and log_every >= 1 "
-                "to simulate_batch"
-            )
-        raise AttributeError(name)
-
-    @property
-    def e(self) -> np.ndarray:
-        """Position error e = q_d - q (rad), (T, B, n) (needs q logged)."""
-        return self.q_d[:, None, :] - self.q
-
-    def plant(self, i: int) -> SimulationResult:
-        """Plant ``i`` as a :class:`~puma_fuzzy.result.SimulationResult` (all signals logged).
-
-        Raises:
-            InputError: ``i`` out of range.
-            ConfigurationError: a signal the result needs was not logged.
-
-        """
-        if not (-self.n_plants <= int(i) < self.n_plants):
-            raise InputError(f"plant index {i!r} out of range for B={self.n_plants} plants")
-        missing = [s for s in SIGNALS if s not in self.signals]
-        if missing:
-            raise ConfigurationError(
-                f"plant(i) needs every signal logged; missing {missing}. Run simulate_batch with "
-                f"log_every >= 1 and signals={SIGNALS}"
-            )
-        s = {k: np.asarray(v[:, i], dtype=np.float64) for k, v in self.signals.items()}
-        d = self.tau_ext if self.tau_ext.ndim == 2 else self.tau_ext[:, i]
-        meta = dict(self.meta)
-        meta["plant_index"] = int(i)
-        return SimulationResult(
-            t=self.t,
-            q=s["q"],
-            v=s["v"],
-            a=s["a"],
-            q_d=self.q_d,
-            v_d=self.v_d,
-            a_d=self.a_d,
-            e=self.q_d - s["q"],
-            tau=s["tau"],
-            tau_ext=d,
-            Kp=s["Kp"],
-            Kv=s["Kv"],
-            meta=meta,
-        )
-
-    def plant_metrics(self, i: int) -> Metrics:
-        """Metrics of plant ``i`` as a :class:`~puma_fuzzy.metrics.Metrics`."""
-        return Metrics(
-            **{k: self.metrics[k][i].copy() for k in METRIC_NAMES},
-            band=self.band.copy(),
-            transient=self.transient,
-        )
-
-    def percentiles(
-        self, q: Sequence[float] = (5.0, 50.0, 95.0), *, include_diverged: bool = False
-    ) -> dict[str, np.ndarray]:
-        """Percentiles over plants of every metric: name -> (len(q), n).
-
-        Diverged plants are left out unless ``include_diverged``.
-
-        Raises:
-            InputError: a percentile outside [0, 100].
-            ConfigurationError: no plant left to summarise.
-
-        """
-        qq = np.atleast_1d(finite_array("q", q))
-        if ((qq < 0) | (qq > 100)).any():
-            raise InputError(f"percentiles must lie in [0, 100]; got {qq.tolist()}")
-        keep = np.ones(self.n_plants, bool) if include_diverged else ~self.diverged
-        if not keep.any():
-            raise ConfigurationError(
-                "every plant diverged: no metric to summarise (pass include_diverged=True to "
-                "see them)"
-            )
-        out = {}
-        for k in METRIC_NAMES:
-            x = self.metrics[k][keep]
-            with np.errstate(invalid="ignore"):
-                p = np.percentile(x, qq, axis=0)
-            if np.isnan(p).any():  # inf - inf in the interpolation (settling_time = inf)
-                p = np.where(np.isnan(p), np.percentile(x, qq, axis=0, method="inverted_cdf"), p)
-            out[k] = p
-        return out
-
-    def memory_bytes(self) -> int:
-        """Bytes held by the logged arrays."""
-        arrays = [self.t, self.q_d, self.v_d, self.a_d, self.tau_ext, *self.signals.values()]
-        return int(sum(a.nbytes for a in arrays))
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -267,8 +87,6 @@ def _state(name: str, value: Any, B: int, n: int) -> np.ndarray:
     return arr.copy()
 
 
-
-
 class _Friction:
     """F(v) = Fv v + Fc sign(v) (or Fc tanh(v / v_s)) for (B, n), same arithmetic as Robot."""
 
@@ -297,7 +115,7 @@ class _Friction:
 
 
 def _controller_kind(controller: Any) -> str:
-    from .controllers import ComputedTorqueController, PDGravityController
+    from ..control.controllers import ComputedTorqueController, PDGravityController
 
     if isinstance(controller, ComputedTorqueController):
         return "ctc"
@@ -360,7 +178,7 @@ class _Law:
         the parent already used one; the kernels are elementwise, so blocks change nothing.
         """
         try:
-            from .fuzzy.system import PARALLEL_THRESHOLD
+            from ..fuzzy.system import PARALLEL_THRESHOLD
         except ImportError:  # pragma: no cover - engine without the constant
             PARALLEL_THRESHOLD = 4096
         self.rows = max(1, (int(PARALLEL_THRESHOLD) - 1) // n)
@@ -1107,207 +925,3 @@ def _run_slice(spec, lo, hi, logs, tick, stop, *, catch_interrupt):
         "controller_method": law.dyn.method,
         "group_size": dyn.group_size,
     }
-
-
-# ----------------------------------------------------------------------------- plots
-def plot_error_envelope(
-    result: BatchResult,
-    *,
-    percentiles: Sequence[float] = (5.0, 50.0, 95.0),
-    degrees: bool = True,
-    ax: Any = None,
-) -> Any:
-    """Tracking-error envelope over plants, one panel per joint; returns the Figure.
-
-    Shades [min, max] lightly and [p_lo, p_hi] darker, draws the median; diverged plants are
-    left out. Needs ``q`` logged (``log_every >= 1``).
-    """
-    import matplotlib.pyplot as plt
-
-    if "q" not in result.signals:
-        raise ConfigurationError(
-            "the error envelope needs q logged; run with log_every >= 1 and 'q' in signals"
-        )
-    pct = np.sort(np.asarray(percentiles, dtype=float))
-    if pct.size != 3 or pct[0] < 0 or pct[-1] > 100:
-        raise InputError(
-            f"percentiles must be three values (lo, mid, hi) in [0, 100]; got {percentiles!r}"
-        )
-    keep = ~result.diverged
-    e = result.e[:, keep]
-    if degrees:
-        e = np.rad2deg(e)
-    n = result.n_joints
-    if ax is None:
-        fig, axes = plt.subplots(n, 1, sharex=True, figsize=(7, 2.2 * n), squeeze=False)
-        axes = axes[:, 0]
-    else:
-        axes = np.atleast_1d(ax)
-        fig = axes[0].figure
-    lo, mid, hi = np.percentile(e, pct, axis=1)
-    names = result.meta.get("joint_names") or [f"joint{j + 1}" for j in range(n)]
-    unit = "deg" if degrees else "rad"
-    for j in range(n):
-        a = axes[j]
-        a.fill_between(
-            result.t,
-            e[:, :, j].min(axis=1),
-            e[:, :, j].max(axis=1),
-            alpha=0.2,
-            color="C0",
-            label="min-max",
-        )
-        a.fill_between(
-            result.t, lo[:, j], hi[:, j], alpha=0.45, color="C0", label=f"{pct[0]:g}-{pct[2]:g} %"
-        )
-        a.plot(result.t, mid[:, j], color="C1", lw=1.2, label=f"{pct[1]:g} %")
-        a.set_ylabel(f"e {names[j]} ({unit})")
-        a.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(f"tracking error over {int(keep.sum())} plants")
-    axes[-1].set_xlabel("t (s)")
-    fig.tight_layout()
-    return fig
-
-
-def plot_metric_distributions(
-    result: BatchResult,
-    metrics: Sequence[str] = ("rms_error", "max_error_after", "peak_torque"),
-    *,
-    bins: int = 30,
-) -> Any:
-    """Histograms over plants of ``metrics`` (rows) per joint (columns); returns the Figure."""
-    import matplotlib.pyplot as plt
-
-    unknown = [m for m in metrics if m not in METRIC_NAMES]
-    if unknown:
-        raise ConfigurationError(f"unknown metrics {unknown}; choose from {METRIC_NAMES}")
-    keep = ~result.diverged
-    n = result.n_joints
-    names = result.meta.get("joint_names") or [f"joint{j + 1}" for j in range(n)]
-    fig, axes = plt.subplots(len(metrics), n, figsize=(3.2 * n, 2.4 * len(metrics)), squeeze=False)
-    for r, m in enumerate(metrics):
-        vals = result.metrics[m][keep]
-        for j in range(n):
-            x = vals[:, j]
-            x = x[np.isfinite(x)]
-            a = axes[r, j]
-            if x.size:
-                a.hist(x, bins=bins, color="C0", alpha=0.8)
-                for p, style in zip(np.percentile(x, [5, 50, 95]), (":", "-", ":"), strict=True):
-                    a.axvline(p, color="C1", ls=style, lw=1)
-            a.set_title(f"{m} {names[j]}", fontsize=9)
-            a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    return fig
-
-
-# ----------------------------------------------------------------------------- Monte Carlo
-@dataclass(frozen=True, eq=False)
-class MonteCarloResult:
-    """A seeded Monte Carlo study: the sampled parameters and the batch run.
-
-    Attributes:
-        table: :class:`~puma_fuzzy.uncertainty.ParameterTable` (one row per plant).
-        batch: the :class:`BatchResult`.
-        uncertainty: the :class:`~puma_fuzzy.uncertainty.PlantUncertainty` sampled.
-        seed: the seed.
-
-    """
-
-    table: Any
-    batch: BatchResult
-    uncertainty: Any
-    seed: int | None
-
-    @property
-    def metrics(self) -> dict[str, np.ndarray]:
-        """Per-plant metrics, name -> (B, n)."""
-        return self.batch.metrics
-
-    def percentiles(self, q: Sequence[float] = (5.0, 50.0, 95.0)) -> dict[str, np.ndarray]:
-        """Percentiles over the non-diverged plants, name -> (len(q), n)."""
-        return self.batch.percentiles(q)
-
-    def summary(self, q: Sequence[float] = (5.0, 50.0, 95.0)) -> dict[str, Any]:
-        """JSON-ready summary: percentiles per metric and joint, diverged count, seed."""
-        pct = self.percentiles(q)
-        return {
-            "seed": self.seed,
-            "n_plants": self.batch.n_plants,
-            "n_diverged": int(self.batch.diverged.sum()),
-            "percentiles": list(map(float, q)),
-            "metrics": {k: v.tolist() for k, v in pct.items()},
-        }
-
-    def plot_error_envelope(self, **kwargs: Any) -> Any:
-        """See :func:`plot_error_envelope`."""
-        return plot_error_envelope(self.batch, **kwargs)
-
-    def plot_metric_distributions(self, *args: Any, **kwargs: Any) -> Any:
-        """See :func:`plot_metric_distributions`."""
-        return plot_metric_distributions(self.batch, *args, **kwargs)
-
-
-def monte_carlo(
-    nominal: Any,
-    controller: Any,
-    trajectory: Any,
-    t_final: float,
-    dt: float,
-    uncertainty: Any,
-    n_plants: int,
-    seed: int | None,
-    *,
-    log_every: int = 10,
-    signals: Sequence[str] = ("q",),
-    on_divergence: str = "flag",
-    **batch_kwargs: Any,
-) -> MonteCarloResult:
-    """Sample ``n_plants`` plants around ``nominal`` from ``uncertainty`` and simulate them.
-
-    Args:
-        nominal: the nominal :class:`~puma_fuzzy.robot.Robot` (plants are ``nominal.perturbed``).
-        controller: the controller (its model is shared by all plants unless
-            ``controller_model=`` says otherwise).
-        trajectory: reference shared by all plants (as in :func:`simulate_batch`).
-        t_final: duration (s), a multiple of dt.
-        dt: integrator step (s).
-        uncertainty: :class:`~puma_fuzzy.uncertainty.PlantUncertainty`.
-        n_plants: B.
-        seed: seed of ``numpy.random.default_rng``: same seed, same plants, same result.
-        log_every: log every k-th step (default 10, enough for the envelope plot).
-        signals: logged signals (default q, for the envelope).
-        on_divergence: "flag" (default: count and exclude diverged plants) or "raise".
-        batch_kwargs: passed to :func:`simulate_batch` (q0, disturbance, workers, ...).
-
-    Raises:
-        ConfigurationError: a distribution that can give negative masses (raised by
-            PlantUncertainty), or bad batch settings.
-
-    """
-    from .uncertainty import PlantUncertainty
-
-    if not isinstance(uncertainty, PlantUncertainty):
-        raise ConfigurationError(
-            f"uncertainty must be a PlantUncertainty(mass_scale=..., friction_scale=..., ...); "
-            f"got {uncertainty!r}"
-        )
-    table = uncertainty.sample(
-        n_plants, seed, n_bodies=nominal.model.njoints - 1, n_joints=nominal.nv
-    )
-    plants = uncertainty.plants(nominal, table)
-    meta = dict(batch_kwargs.pop("meta", None) or {}, seed=seed, uncertainty=repr(uncertainty))
-    batch = simulate_batch(
-        plants,
-        controller,
-        trajectory,
-        t_final,
-        dt,
-        log_every=log_every,
-        signals=signals,
-        on_divergence=on_divergence,
-        meta=meta,
-        **batch_kwargs,
-    )
-    return MonteCarloResult(table=table, batch=batch, uncertainty=uncertainty, seed=seed)

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import per_joint, state_array
-from .errors import ConfigurationError
+from .._validation import per_joint, state_array
+from ..errors import ConfigurationError
 
 __all__ = [
     "ComputedTorqueController",

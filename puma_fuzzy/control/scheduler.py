@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import per_joint
-from .errors import FuzzyError, InputError
-from .fuzzy import _kernels as K
-from .fuzzy.presets import paper_fis, zhao_fis
-from .fuzzy.system import PARALLEL_THRESHOLD, FuzzySystem, _n_chunks
+from .._validation import per_joint
+from ..errors import FuzzyError, InputError
+from ..fuzzy import _kernels as K
+from ..fuzzy.presets import paper_fis, zhao_fis
+from ..fuzzy.system import PARALLEL_THRESHOLD, FuzzySystem, _n_chunks
 
 DEG = math.pi / 180.0  # rad per degree
 
@@ -84,8 +84,10 @@ class FuzzyGainScheduler:
         Kv_max: Any = KV_BOUNDS_DEFAULT[1],
         tabulate: bool = True,
     ):
-        if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or (
-            n_joints < 1
+        if (
+            isinstance(n_joints, bool)
+            or not isinstance(n_joints, (int, np.integer))
+            or (n_joints < 1)
         ):
             raise FuzzyError(f"n_joints must be a positive integer; got {n_joints!r}")
         n = int(n_joints)
@@ -97,17 +99,21 @@ class FuzzyGainScheduler:
             )
         self.mapping = maps
         arrays = {}
-        for name, value in (("G1", G1), ("G2", G2), ("Kp_min", Kp_min), ("Kp_max", Kp_max),
-                            ("Kv_min", Kv_min), ("Kv_max", Kv_max)):
+        for name, value in (
+            ("G1", G1),
+            ("G2", G2),
+            ("Kp_min", Kp_min),
+            ("Kp_max", Kp_max),
+            ("Kv_min", Kv_min),
+            ("Kv_max", Kv_max),
+        ):
             try:
                 arr = per_joint(name, value, n)
             except InputError as exc:
                 raise FuzzyError(str(exc)) from exc
             if not (arr > 0).all():
                 fix = "scale factors map errors onto [-1, 1]" if name[0] == "G" else "gains"
-                raise FuzzyError(
-                    f"{name} must be > 0 for every joint ({fix}); got {arr.tolist()}"
-                )
+                raise FuzzyError(f"{name} must be > 0 for every joint ({fix}); got {arr.tolist()}")
             arr.setflags(write=False)
             arrays[name] = arr
         for g in ("Kp", "Kv"):
@@ -121,8 +127,10 @@ class FuzzyGainScheduler:
         self.Kp_min, self.Kp_max = arrays["Kp_min"], arrays["Kp_max"]
         self.Kv_min, self.Kv_max = arrays["Kv_min"], arrays["Kv_max"]
         ranges: list[tuple[float, float]] = []
-        for label, system, inputs, mp in (("kp", kp_system, kp_inputs, maps[0]),
-                                          ("kv", kv_system, kv_inputs, maps[1])):
+        for label, system, inputs, mp in (
+            ("kp", kp_system, kp_inputs, maps[0]),
+            ("kv", kv_system, kv_inputs, maps[1]),
+        ):
             if not isinstance(system, FuzzySystem):
                 raise FuzzyError(f"{label}_system must be a FuzzySystem; got {system!r}")
             if inputs not in _INPUTS:
@@ -148,19 +156,30 @@ class FuzzyGainScheduler:
                 ranges.append((0.0, top))
             else:
                 if u_hi <= u_lo:
-                    raise FuzzyError(
-                        f"{label}_system output is constant ({u_lo}); cannot map it"
-                    )
+                    raise FuzzyError(f"{label}_system output is constant ({u_lo}); cannot map it")
                 ranges.append((u_lo, u_hi))
         self.kp_system, self.kv_system = kp_system, kv_system
         self.kp_inputs, self.kv_inputs = kp_inputs, kv_inputs
         self.output_ranges = tuple(ranges)
         trailer = [
-            _INPUTS[kp_inputs], _INPUTS[kv_inputs], _MAPS[maps[0]], _MAPS[maps[1]],
-            *ranges[0], *ranges[1],
+            _INPUTS[kp_inputs],
+            _INPUTS[kv_inputs],
+            _MAPS[maps[0]],
+            _MAPS[maps[1]],
+            *ranges[0],
+            *ranges[1],
         ]
-        P = np.concatenate([self.G1, self.G2, self.Kp_min, self.Kp_max, self.Kv_min,
-                            self.Kv_max, np.asarray(trailer, dtype=np.float64)])
+        P = np.concatenate(
+            [
+                self.G1,
+                self.G2,
+                self.Kp_min,
+                self.Kp_max,
+                self.Kv_min,
+                self.Kv_max,
+                np.asarray(trailer, dtype=np.float64),
+            ]
+        )
         Fp, Ip, Fv, Iv = kp_system._F, kp_system._I, kv_system._F, kv_system._I
         self.tabulate = bool(tabulate)
         if not tabulate:  # same F (the table is appended after the general data)
@@ -201,8 +220,10 @@ class FuzzyGainScheduler:
         # fast path: writable float64 C-contiguous arrays go straight to the kernel (other
         # inputs are copied, so that the kernel is compiled for one array type only)
         if (
-            type(e) is not np.ndarray or type(edot) is not np.ndarray
-            or e.dtype is not _F64 or edot.dtype is not _F64
+            type(e) is not np.ndarray
+            or type(edot) is not np.ndarray
+            or e.dtype is not _F64
+            or edot.dtype is not _F64
         ):
             e, edot = self._coerce(e, edot)
         else:
@@ -267,9 +288,7 @@ class FuzzyGainScheduler:
                     f"{name} must have shape ({n},) for one state or (B, {n}) for a batch; "
                     f"got shape {x.shape}"
                 )
-        raise InputError(
-            f"e and edot must have the same shape; got {e.shape} and {edot.shape}"
-        )
+        raise InputError(f"e and edot must have the same shape; got {e.shape} and {edot.shape}")
 
     def _raise(self, status, e, edot, flat):
         idx = np.unravel_index(flat, e.shape)
@@ -320,9 +339,19 @@ def paper_scheduler(
     """
     fis = paper_fis(n_points=n_points)
     return FuzzyGainScheduler(
-        fis, fis, kp_inputs="e", kv_inputs="edot", mapping=_check_mode(mode),
-        n_joints=n_joints, G1=G1, G2=G2, Kp_min=Kp_min, Kp_max=Kp_max,
-        Kv_min=Kv_min, Kv_max=Kv_max, tabulate=tabulate,
+        fis,
+        fis,
+        kp_inputs="e",
+        kv_inputs="edot",
+        mapping=_check_mode(mode),
+        n_joints=n_joints,
+        G1=G1,
+        G2=G2,
+        Kp_min=Kp_min,
+        Kp_max=Kp_max,
+        Kv_min=Kv_min,
+        Kv_max=Kv_max,
+        tabulate=tabulate,
     )
 
 
@@ -347,7 +376,16 @@ def zhao_scheduler(
     kp = zhao_fis("kp", n_points=n_points)
     kd = zhao_fis("kd", n_points=n_points)
     return FuzzyGainScheduler(
-        kp, kd, kp_inputs="both", kv_inputs="both", mapping="linear",
-        n_joints=n_joints, G1=G1, G2=G2, Kp_min=Kp_min, Kp_max=Kp_max,
-        Kv_min=Kv_min, Kv_max=Kv_max,
+        kp,
+        kd,
+        kp_inputs="both",
+        kv_inputs="both",
+        mapping="linear",
+        n_joints=n_joints,
+        G1=G1,
+        G2=G2,
+        Kp_min=Kp_min,
+        Kp_max=Kp_max,
+        Kv_min=Kv_min,
+        Kv_max=Kv_max,
     )

@@ -22,21 +22,9 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from ._validation import finite_array, per_joint, state_array
-from .errors import InputError, ModelError
-from .puma600 import Puma600Parameters, make_parameters, puma600_urdf
-from .urdf_check import UrdfSummary, check_urdf_file, check_urdf_text
-
-_PACKAGE_DIR = Path(__file__).resolve().parent
-
-
-def _puma_urdf_path() -> Path:
-    installed = _PACKAGE_DIR / "urdf" / "puma600.urdf"  # wheel: force-included urdf/
-    return installed if installed.is_file() else _PACKAGE_DIR.parent / "urdf" / "puma600.urdf"
-
-
-#: Path of the committed Puma 600 URDF (inside the installed package, else the source tree).
-PUMA_URDF: Path = _puma_urdf_path()
+from .._validation import finite_array, per_joint, state_array
+from ..errors import InputError, ModelError
+from .urdf_check import UrdfSummary, check_urdf_file
 
 #: example-robot-data names tested with this toolkit (any name of its loaders also works).
 EXAMPLE_ROBOTS = ("ur5", "panda", "double_pendulum")
@@ -48,7 +36,6 @@ def _readonly(x: Any) -> np.ndarray:
     arr = np.array(x, dtype=np.float64)
     arr.setflags(write=False)
     return arr
-
 
 
 @njit(cache=True)
@@ -102,7 +89,7 @@ class Robot:
         end_effector_frame: str | None = None,
         friction_model: str = "sign",
         friction_velocity_scale: float = 0.01,
-        parameters: Puma600Parameters | None = None,
+        parameters: Any = None,
     ):
         if friction_model not in FRICTION_MODELS:
             raise InputError(
@@ -364,7 +351,7 @@ class Robot:
 # ---------------------------------------------------------------------------- loaders
 
 
-def _limits(model: pin.Model, summary: UrdfSummary) -> dict[str, Any]:
+def urdf_limits(model: pin.Model, summary: UrdfSummary) -> dict[str, Any]:
     """Per-joint limits from the checked URDF (inf where absent), in Pinocchio's order."""
     q_min = np.full(model.nq, -np.inf)
     q_max = np.full(model.nq, np.inf)
@@ -386,7 +373,8 @@ def _limits(model: pin.Model, summary: UrdfSummary) -> dict[str, Any]:
     return {"q_min": q_min, "q_max": q_max, "v_max": v_max, "tau_max": tau_max}
 
 
-def _friction_from(model: pin.Model, summary: UrdfSummary) -> tuple[np.ndarray, np.ndarray]:
+def urdf_friction(model: pin.Model, summary: UrdfSummary) -> tuple[np.ndarray, np.ndarray]:
+    """(Fv, Fc) per joint from the URDF's ``<dynamics damping= friction=>`` (0 if absent)."""
     fv, fc = np.zeros(model.nv), np.zeros(model.nv)
     for j in range(1, model.njoints):
         info = summary.joints.get(model.names[j])
@@ -404,7 +392,8 @@ def _geometry(model: pin.Model, path: Path, kind: Any) -> pin.GeometryModel | No
         return None
 
 
-def _robot_from_file(path: Path, **options: Any) -> Robot:
+def robot_from_file(path: Path, **options: Any) -> Robot:
+    """Check and load a URDF file into a :class:`Robot`."""
     summary = check_urdf_file(path)
     try:
         model = pin.buildModelFromUrdf(str(path))
@@ -412,7 +401,7 @@ def _robot_from_file(path: Path, **options: Any) -> Robot:
         raise ModelError(f"{path}: Pinocchio could not build a model ({exc})") from exc
     visual = _geometry(model, path, pin.GeometryType.VISUAL)
     collision = _geometry(model, path, pin.GeometryType.COLLISION)
-    fv, fc = _friction_from(model, summary)
+    fv, fc = urdf_friction(model, summary)
     return Robot(
         model,
         visual,
@@ -421,7 +410,7 @@ def _robot_from_file(path: Path, **options: Any) -> Robot:
         urdf_path=path,
         viscous_friction=fv,
         coulomb_friction=fc,
-        **_limits(model, summary),
+        **urdf_limits(model, summary),
         **options,
     )
 
@@ -441,7 +430,7 @@ def _robot_from_name(name: str, **options: Any) -> Robot:
     path = Path(loader.df_path)
     summary = check_urdf_file(path)
     wrapper = loader.robot
-    fv, fc = _friction_from(wrapper.model, summary)
+    fv, fc = urdf_friction(wrapper.model, summary)
     return Robot(
         wrapper.model,
         wrapper.visual_model,
@@ -450,7 +439,7 @@ def _robot_from_name(name: str, **options: Any) -> Robot:
         urdf_path=path,
         viscous_friction=fv,
         coulomb_friction=fc,
-        **_limits(wrapper.model, summary),
+        **urdf_limits(wrapper.model, summary),
         **options,
     )
 
@@ -480,57 +469,5 @@ def load_robot(
         "friction_velocity_scale": friction_velocity_scale,
     }
     if isinstance(source, Path) or any(s in str(source) for s in ("/", "\\", ".")):
-        return _robot_from_file(Path(source), **options)
+        return robot_from_file(Path(source), **options)
     return _robot_from_name(str(source), **options)
-
-
-def load_puma(
-    *,
-    friction_model: str = "sign",
-    friction_velocity_scale: float = 0.01,
-    **overrides: Any,
-) -> Robot:
-    """Load the paper's three-joint Puma 600 (Table I + documented choices, docs/model.md).
-
-    Args:
-        friction_model: "sign" or "tanh", as for :class:`Robot`.
-        friction_velocity_scale: v_s of the tanh model, rad/s.
-        **overrides: fields of :class:`~puma_fuzzy.puma600.Puma600Parameters`, e.g.
-            ``m3=10.0`` or ``armature=True`` (adds the reflected motor inertia Jm G^2 to
-            Pinocchio's ``model.armature``). Without overrides the committed
-            :data:`PUMA_URDF` is loaded; with overrides the URDF text is generated in memory.
-
-    Raises:
-        UnknownParameterError (ModelError and TypeError): an override names no field.
-        ModelError: an override makes the model impossible (e.g. m2 <= 0).
-
-    """
-    options: dict[str, Any] = {
-        "friction_model": friction_model,
-        "friction_velocity_scale": friction_velocity_scale,
-    }
-    params = make_parameters(**overrides)
-    if not overrides:
-        robot = _robot_from_file(PUMA_URDF, **options)
-        robot.parameters = params
-        return robot
-    text = puma600_urdf(params)
-    summary = check_urdf_text(text, source="generated puma600 URDF")
-    model = pin.buildModelFromXML(text)
-    if params.armature:
-        model.armature[:] = np.asarray(params.motor_inertia)
-    visual = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL)
-    collision = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION)
-    fv, fc = _friction_from(model, summary)
-    return Robot(
-        model,
-        visual,
-        collision,
-        name=params.name,
-        viscous_friction=fv,
-        coulomb_friction=fc,
-        end_effector_frame="end_effector",
-        parameters=params,
-        **_limits(model, summary),
-        **options,
-    )

@@ -6,7 +6,7 @@ running when its parent is killed, and answers ``capture_image`` / ``wait`` only
 once a browser connects (blocking every client meanwhile). This module fixes all
 four for the toolkit:
 
-- :class:`MeshcatServer` (parent side) starts ``python -m puma_fuzzy._meshcat_server``
+- :class:`MeshcatServer` (parent side) starts ``python -m puma_fuzzy.viz._meshcat_server``
   in its own session, with stderr to a log file and stdout read once (the two
   URLs) then closed; it stops the child at :meth:`MeshcatServer.stop` or
   interpreter exit (``atexit``).
@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .errors import MissingDependencyError, ViewerError
+from ..errors import MissingDependencyError, ViewerError
 
 HOST = "127.0.0.1"
 """The only address the toolkit's meshcat server listens on."""
@@ -170,7 +170,7 @@ def _watch_parent(parent_pid: int, log_path: str | None) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the server (``python -m puma_fuzzy._meshcat_server --parent-pid PID``)."""
+    """Run the server (``python -m puma_fuzzy.viz._meshcat_server --parent-pid PID``)."""
     import argparse
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -229,7 +229,7 @@ class MeshcatServer:
             raise ViewerError(f"timeout must be > 0 s; got {timeout!r}")
         fd, log_name = tempfile.mkstemp(prefix="puma_fuzzy-meshcat-", suffix=".log")
         self.log_path = Path(log_name)
-        package_parent = str(Path(__file__).resolve().parent.parent)
+        package_parent = str(Path(__file__).resolve().parents[2])
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             p for p in (package_parent, env.get("PYTHONPATH", "")) if p
@@ -237,8 +237,15 @@ class MeshcatServer:
         env["PYTHONUNBUFFERED"] = "1"
         with os.fdopen(fd, "wb") as log:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "puma_fuzzy._meshcat_server",
-                 "--parent-pid", str(os.getpid()), "--log-path", str(self.log_path)],
+                [
+                    sys.executable,
+                    "-m",
+                    "puma_fuzzy.viz._meshcat_server",
+                    "--parent-pid",
+                    str(os.getpid()),
+                    "--log-path",
+                    str(self.log_path),
+                ],
                 stdin=subprocess.PIPE,
                 stdout=subprocess.PIPE,
                 stderr=log,
@@ -263,7 +270,7 @@ class MeshcatServer:
             for raw in self._proc.stdout:
                 line = raw.decode("utf-8", "replace").strip()
                 if line.startswith(_READY_PREFIX):
-                    box["ready"] = json.loads(line[len(_READY_PREFIX):])
+                    box["ready"] = json.loads(line[len(_READY_PREFIX) :])
                     return
 
         reader = threading.Thread(target=read, daemon=True)
@@ -275,7 +282,7 @@ class MeshcatServer:
             raise ViewerError(
                 f"the meshcat server {state} within {timeout:g} s. Its log:\n"
                 f"{self._log_tail()}\nCheck that "
-                f"'{sys.executable} -m puma_fuzzy._meshcat_server --parent-pid 1' runs, "
+                f"'{sys.executable} -m puma_fuzzy.viz._meshcat_server --parent-pid 1' runs, "
                 f"or pass a larger timeout"
             )
         assert self._proc.stdout is not None

@@ -20,8 +20,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validation import finite_array, grid_samples, per_joint
-from .errors import ConfigurationError, InputError
+from .._validation import finite_array, grid_samples, per_joint
+from ..errors import ConfigurationError, InputError
 
 __all__ = [
     "CallableTrajectory",

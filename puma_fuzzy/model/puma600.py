@@ -28,7 +28,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ModelError
+from ..errors import ModelError
 
 Vec3 = tuple[float, float, float]
 #: (ixx, iyy, izz, ixy, ixz, iyz) about the centre of mass, in the link frame, kg m^2.
@@ -399,7 +399,7 @@ def puma600_urdf(params: Puma600Parameters | None = None) -> str:
 
 def default_urdf_path() -> Path:
     """``<repo>/urdf/puma600.urdf`` (the committed file, in a source checkout)."""
-    return Path(__file__).resolve().parent.parent / "urdf" / "puma600.urdf"
+    return Path(__file__).resolve().parents[2] / "urdf" / "puma600.urdf"
 
 
 def main(argv: list[str] | None = None) -> int:

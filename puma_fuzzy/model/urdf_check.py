@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ModelError
+from ..errors import ModelError
 
 #: Relative tolerance of the triangle-inequality and definiteness tests (rounding in files).
 INERTIA_RTOL = 1e-9

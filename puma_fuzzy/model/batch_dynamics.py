@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ._validation import state_array
-from .errors import ConfigurationError, ModelError
+from .._validation import state_array
+from ..errors import ConfigurationError, ModelError
 
 __all__ = ["BatchDynamics", "stack_models", "default_threads"]
 

@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import positive_time, state_array, whole_steps
+from .._validation import positive_time, state_array, whole_steps
+from ..errors import ConfigurationError, DivergenceError
+from ..results.result import SimulationResult
 from .disturbances import sample_disturbance
-from .errors import ConfigurationError, DivergenceError
-from .result import SimulationResult
 from .trajectory import as_trajectory, sample_trajectory
 
 __all__ = ["INTEGRATORS", "CONTROL_MODES", "simulate"]
@@ -41,8 +41,6 @@ CONTROL_MODES = ("continuous", "zoh")
 _PROGRESS_SECONDS = 2.0  # show a progress bar when a run is expected to take longer
 _COST_PER_CALL = 12e-6  # s, rough cost of one controller + plant evaluation (for the estimate)
 _CHUNK = 250  # steps between divergence checks and progress updates
-
-
 
 
 def simulate(

@@ -30,9 +30,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..errors import ConfigurationError
+from ..results.metrics import DEFAULT_BAND, DEFAULT_TRANSIENT
 from .disturbances import StepDisturbance
-from .errors import ConfigurationError
-from .metrics import DEFAULT_BAND, DEFAULT_TRANSIENT
 from .simulate import CONTROL_MODES, INTEGRATORS, simulate
 from .trajectory import PaperTrajectory
 

@@ -14,7 +14,7 @@ controls): scene time tau (s) maps to simulation time ``t = t0 + speed * tau``.
 Everything here runs without a server when ``live=False`` (the scene is recorded
 in-process and written as one HTML file that works offline from ``file://``).
 With ``live=True`` the toolkit starts its own meshcat server bound to 127.0.0.1
-(see :mod:`puma_fuzzy._meshcat_server`), stopped when Python exits.
+(see :mod:`puma_fuzzy.viz._meshcat_server`), stopped when Python exits.
 
 meshcat and pinocchio's MeshcatVisualizer are imported lazily: importing
 ``puma_fuzzy`` does not need them.
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import finite_array
+from ..errors import ConfigurationError, InputError, ViewerError
 from ._meshcat_server import HOST, MeshcatServer, make_live_window, require_meshcat
-from ._validation import finite_array
-from .errors import ConfigurationError, InputError, ViewerError
 
 __all__ = [
     "GHOST_RGBA",
@@ -386,8 +386,9 @@ class Viewer:
 
     """
 
-    def __init__(self, *, live: bool = True, server: MeshcatServer | None = None,
-                 timeout: float = 10.0):
+    def __init__(
+        self, *, live: bool = True, server: MeshcatServer | None = None, timeout: float = 10.0
+    ):
         meshcat = require_meshcat()
         self.timeout = _positive("timeout", timeout)
         self.live = bool(live)
@@ -526,7 +527,7 @@ class Viewer:
         import meshcat.animation
 
         if robot is None:
-            from .robot import load_puma  # lazily: the viewer works with any Robot
+            from ..model.puma import load_puma  # lazily: the viewer works with any Robot
 
             robot = load_puma()
         single = not isinstance(results, (list, tuple))
@@ -712,15 +713,20 @@ def show(robot: Any, q: Any = None, *, live: bool = True, viewer: Viewer | None 
     return viewer.show(robot, q)
 
 
-def animate(results: Any, robot: Any = None, *, live: bool = True,
-            viewer: Viewer | None = None, **options: Any) -> Viewer:
+def animate(
+    results: Any,
+    robot: Any = None,
+    *,
+    live: bool = True,
+    viewer: Viewer | None = None,
+    **options: Any,
+) -> Viewer:
     """Animate a result (or several side by side) in meshcat; see :meth:`Viewer.animate`."""
     viewer = viewer if viewer is not None else Viewer(live=live)
     return viewer.animate(results, robot, **options)
 
 
-def export_html(results: Any, path: str | os.PathLike, robot: Any = None,
-                **options: Any) -> Path:
+def export_html(results: Any, path: str | os.PathLike, robot: Any = None, **options: Any) -> Path:
     """Write a standalone animated HTML file of ``results`` (no server; opens from file://).
 
     ``options`` are those of :meth:`Viewer.animate` (labels, speed, fps, ghost, traces, ...).

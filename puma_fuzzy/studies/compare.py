@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import (
+from ..control.controllers import (
     PAPER_KP,
     PAPER_KV,
     classical_ctc,
@@ -36,10 +36,10 @@ from .controllers import (
     max_gain_ctc,
     pd_gravity,
 )
-from .errors import ConfigurationError
-from .metrics import Metrics, compute_metrics
-from .result import SimulationResult
-from .scenarios import Scenario, get_scenario
+from ..errors import ConfigurationError
+from ..results.metrics import Metrics, compute_metrics
+from ..results.result import SimulationResult
+from ..sim.scenarios import Scenario, get_scenario
 
 __all__ = [
     "CONTROLLERS",
@@ -415,11 +415,11 @@ def compare(
                 f"unknown controller {key!r}; expected one of {list(CONTROLLERS)}"
             )
     if model is None:
-        from .robot import load_puma
+        from ..model.puma import load_puma
 
         model = load_puma()
     if scheduler is None and any(k in ("fuzzy", "ctc_max") for k in controllers):
-        from .controllers import _default_scheduler
+        from ..control.controllers import _default_scheduler
 
         scheduler = _default_scheduler(model.nv)
     rows: list[ComparisonRow] = []

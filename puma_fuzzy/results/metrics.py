@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import finite_array, per_joint
-from .errors import ConfigurationError, InputError
+from .._validation import finite_array, per_joint
+from ..errors import ConfigurationError, InputError
 
 __all__ = [
     "DEFAULT_BAND",

@@ -1,0 +1,1 @@
+"""Control: the controller contract implementations (CTC, PD + gravity) and gain schedulers."""

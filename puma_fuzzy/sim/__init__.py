@@ -1,0 +1,1 @@
+"""Simulation: the closed-loop core, references, disturbances, noise, scenarios."""

@@ -1,0 +1,1 @@
+"""Studies built on the simulator: controller comparisons, Monte Carlo, plant uncertainty."""

@@ -1,0 +1,28 @@
+"""The 0.1 module paths still import (the moved module itself) and warn where it now lives."""
+
+import importlib
+import sys
+
+import pytest
+
+import puma_fuzzy
+from puma_fuzzy._compat import MOVED
+
+
+@pytest.mark.parametrize("old", sorted(MOVED))
+def test_old_module_path_is_the_new_module_with_a_warning(old):
+    sys.modules.pop(f"puma_fuzzy.{old}", None)
+    with pytest.warns(DeprecationWarning, match=rf"puma_fuzzy\.{old} moved to {MOVED[old]}"):
+        mod = importlib.import_module(f"puma_fuzzy.{old}")
+    assert mod is importlib.import_module(MOVED[old])
+
+
+def test_old_module_attribute_warns(monkeypatch):
+    monkeypatch.delattr(puma_fuzzy, "batch", raising=False)  # set by an earlier import
+    with pytest.warns(DeprecationWarning, match="puma_fuzzy.batch moved to puma_fuzzy.sim.batch"):
+        assert puma_fuzzy.batch.simulate_batch is puma_fuzzy.simulate_batch
+
+
+def test_unknown_attribute_is_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        puma_fuzzy.nonexistent  # noqa: B018
