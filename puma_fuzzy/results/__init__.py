@@ -1,0 +1,1 @@
+"""Results: SimulationResult for one plant, BatchResult for B, and their metrics."""
