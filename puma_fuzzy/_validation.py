@@ -22,6 +22,31 @@ def _first_bad(x: np.ndarray) -> str:
     return f"{float(x[index])} at index {index if len(index) > 1 else index[0]}"
 
 
+def _real(name: str, x: Any, expected: str) -> np.ndarray:
+    """Return ``x`` as float64; complex, string or non-numeric values raise InputError.
+
+    numpy would drop an imaginary part with only a ComplexWarning and parse strings
+    as numbers; both are refused here.
+    """
+    try:
+        arr = x if isinstance(x, np.ndarray) else np.asarray(x)
+        kind = arr.dtype.kind
+        if kind == "c":
+            raise InputError(
+                f"{name} must be real ({expected}); got complex values {x!r}: pass "
+                f"np.real(...) if the imaginary parts are meant to be zero"
+            )
+        if kind in "USV":
+            raise InputError(
+                f"{name} must be a numeric array ({expected}); got {x!r} ({arr.dtype})"
+            )
+        return np.asarray(arr, dtype=np.float64)
+    except InputError:
+        raise
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InputError(f"{name} must be a numeric array ({expected}); got {x!r}") from exc
+
+
 def state_array(name: str, x: Any, n: int) -> np.ndarray:
     """Return ``x`` as a finite float64 array of shape (n,) or (B, n).
 
@@ -29,12 +54,7 @@ def state_array(name: str, x: Any, n: int) -> np.ndarray:
         InputError: wrong shape, or NaN/inf anywhere.
 
     """
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(
-            f"{name} must be a numeric array of shape ({n},) or (B, {n}); got {x!r}"
-        ) from exc
+    arr = _real(name, x, f"shape ({n},) or (B, {n})")
     if arr.ndim not in (1, 2) or arr.shape[-1] != n:
         raise InputError(
             f"{name} must have shape ({n},) for one state or (B, {n}) for a batch; "
@@ -47,10 +67,7 @@ def state_array(name: str, x: Any, n: int) -> np.ndarray:
 
 def finite_array(name: str, x: Any) -> np.ndarray:
     """Return ``x`` as a float64 array of any shape, rejecting NaN/inf."""
-    try:
-        arr = np.asarray(x, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be numeric; got {x!r}") from exc
+    arr = _real(name, x, "real numbers")
     if not np.isfinite(arr).all():
         raise InputError(f"{name} must be finite; got {_first_bad(arr)}")
     return arr
@@ -82,6 +99,10 @@ def per_joint(
 
 def positive_time(name: str, value: Any) -> float:
     """Return ``value`` as a finite time > 0 (s), or raise ConfigurationError naming it."""
+    if isinstance(value, (complex, np.complexfloating)) or (
+        isinstance(value, np.ndarray) and value.dtype.kind == "c"
+    ):
+        raise ConfigurationError(f"{name} must be a real time in s; got complex {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError) as exc:
@@ -110,7 +131,7 @@ def grid_samples(what: str, x: Any, t: np.ndarray, n: int, *, hint: str = "") ->
             (``hint`` is appended to that message: how to fix it).
 
     """
-    arr = np.ascontiguousarray(x, dtype=np.float64)
+    arr = np.ascontiguousarray(_real(what, x, f"shape ({t.size}, {n})"))
     if arr.shape != (t.size, n):
         raise InputError(
             f"{what} on {t.size} times must have shape ({t.size}, {n}) (one value per joint); "

@@ -10,19 +10,44 @@ Row k is self-consistent: tau[k] and a[k] are evaluated at the state (q[k], v[k]
 from __future__ import annotations
 
 import csv
+import io
 import json
 import os
+import struct
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write
 from ..errors import InputError, MissingDependencyError
 
-__all__ = ["SimulationResult"]
+__all__ = ["FORMAT_VERSION", "SimulationResult"]
 
 ARRAY_FIELDS = ("t", "q", "v", "a", "q_d", "v_d", "a_d", "e", "tau", "tau_ext", "Kp", "Kv")
+
+FORMAT_VERSION = 1
+"""Layout version of :meth:`SimulationResult.save` files (member ``format_version``)."""
+
+# What a truncated or corrupted file can make zipfile, zlib and numpy raise.
+_READ_ERRORS = (
+    OSError,
+    EOFError,
+    ValueError,
+    TypeError,
+    KeyError,
+    IndexError,
+    OverflowError,
+    NotImplementedError,
+    RuntimeError,
+    MemoryError,
+    zipfile.BadZipFile,
+    zlib.error,
+    struct.error,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,44 +132,89 @@ class SimulationResult:
 
     # ---- save / load -------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write every array and ``meta`` (as JSON) to a compressed ``.npz``; return the path."""
+        """Write every array and ``meta`` (as JSON) to a compressed ``.npz``; return the path.
+
+        The write is atomic: a failed write (full disk, Ctrl-C) leaves an earlier file at
+        ``path`` unchanged. The file records :data:`FORMAT_VERSION`.
+
+        Raises:
+            InputError: the path is a directory, lies under a regular file, or is not
+                writable.
+
+        """
         p = Path(path)
         if p.suffix != ".npz":
             p = p.with_suffix(p.suffix + ".npz") if p.suffix else p.with_suffix(".npz")
-        p.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in ARRAY_FIELDS}
-        np.savez_compressed(
-            p, meta=np.array(json.dumps(self.meta, default=_json_default)), **arrays
+        meta = np.array(json.dumps(self.meta, default=_json_default))
+        version = np.array(FORMAT_VERSION, dtype=np.int64)
+        return atomic_write(
+            p,
+            lambda fh: np.savez_compressed(fh, meta=meta, format_version=version, **arrays),
+            what="result file",
         )
-        return p
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
         """Read a result written by :meth:`save` (no pickle).
 
+        Every member is read through the zip CRC check, and each array's header is checked
+        against its data size before anything is allocated.
+
         Raises:
-            InputError: the file is missing or is not a saved SimulationResult.
+            InputError: the file is missing, truncated, corrupted, not a saved
+                SimulationResult, or written in another format version; the message
+                names the file.
 
         """
         p = Path(path)
+        if p.is_dir():
+            raise InputError(
+                f"result file {str(p)!r} is a directory; give a .npz written by result.save()"
+            )
         if not p.is_file():
             raise InputError(
                 f"no result file at {str(p)!r}; expected a .npz written by result.save()"
             )
+        name = str(p)
         try:
-            with np.load(p, allow_pickle=False) as data:
-                missing = [k for k in (*ARRAY_FIELDS, "meta") if k not in data.files]
-                if missing:
+            with zipfile.ZipFile(p) as zf:
+                members = {m.removesuffix(".npy"): m for m in zf.namelist()}
+                version = (
+                    int(_read_npy(zf, members["format_version"], name, "i"))
+                    if "format_version" in members
+                    else 1  # files written before the field existed have the same layout
+                )
+                if version != FORMAT_VERSION:
                     raise InputError(
-                        f"{str(p)!r} is not a saved SimulationResult: missing {missing}"
+                        f"{name!r} was saved in SimulationResult format version {version}; "
+                        f"this puma_fuzzy reads version {FORMAT_VERSION}: load it with the "
+                        f"puma_fuzzy that wrote it, or re-run the simulation"
                     )
-                arrays = {k: np.array(data[k]) for k in ARRAY_FIELDS}
-                meta = json.loads(str(data["meta"]))
-        except (OSError, ValueError) as exc:
+                missing = [k for k in (*ARRAY_FIELDS, "meta") if k not in members]
+                if missing:
+                    raise InputError(f"{name!r} is not a saved SimulationResult: missing {missing}")
+                arrays = {k: _read_npy(zf, members[k], name, "f") for k in ARRAY_FIELDS}
+                meta_text = _read_npy(zf, members["meta"], name, "U")
+        except _READ_ERRORS as exc:
             if isinstance(exc, InputError):
                 raise
-            raise InputError(f"cannot read {str(p)!r} as a SimulationResult npz: {exc}") from exc
-        return cls(**arrays, meta=meta)
+            raise InputError(
+                f"cannot read {name!r} as a SimulationResult npz (truncated or corrupted?): "
+                f"{type(exc).__name__}: {exc}; re-save it with result.save()"
+            ) from exc
+        try:
+            meta = json.loads(str(meta_text))
+        except ValueError as exc:
+            raise InputError(
+                f"{name!r}: its meta is not valid JSON ({exc}); file corrupted?"
+            ) from exc
+        if not isinstance(meta, dict):
+            raise InputError(f"{name!r}: its meta must be a JSON object; got {type(meta).__name__}")
+        try:
+            return cls(**arrays, meta=meta)
+        except InputError as exc:
+            raise InputError(f"{name!r} holds inconsistent arrays: {exc}") from exc
 
     # ---- tables ------------------------------------------------------------------
     def columns(self) -> dict[str, np.ndarray]:
@@ -157,16 +227,19 @@ class SimulationResult:
         return cols
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write :meth:`columns` as CSV (header row, full float precision); return the path."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        """Write :meth:`columns` as CSV (header row, full float precision); return the path.
+
+        The write is atomic (an earlier file survives a failed write).
+        """
         cols = self.columns()
         table = np.column_stack(list(cols.values()))
-        with p.open("w", newline="") as fh:
+
+        def write(fh: Any) -> None:
             writer = csv.writer(fh)
             writer.writerow(cols.keys())
             writer.writerows(table.tolist())
-        return p
+
+        return atomic_write(path, write, text=True, newline="", what="CSV file")
 
     def to_dataframe(self) -> Any:
         """Return :meth:`columns` as a pandas DataFrame indexed by ``t``.
@@ -184,6 +257,38 @@ class SimulationResult:
             ) from exc
         cols = self.columns()
         return pd.DataFrame(cols).set_index("t")
+
+
+def _read_npy(zf: zipfile.ZipFile, member: str, name: str, kind: str) -> np.ndarray:
+    """Read one ``.npy`` member (CRC-checked), its dtype kind and size checked first.
+
+    ``kind`` is "f" (a float64 array), "i" (an integer scalar) or "U" (a string scalar).
+    """
+    raw = zf.read(member)  # zipfile checks the CRC-32 when it reaches the end
+    fp = io.BytesIO(raw)
+    major, _ = np.lib.format.read_magic(fp)
+    if major == 1:
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+    elif major in (2, 3):
+        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+    else:
+        raise InputError(f"{name!r}: member {member!r} has unknown .npy version {major}")
+    what = {"f": "a float64 array", "i": "an integer scalar", "U": "a string scalar"}[kind]
+    ok_kind = dtype.kind == kind and (kind != "f" or dtype.itemsize == 8)
+    if not ok_kind or dtype.hasobject or (kind != "f" and shape != ()):
+        raise InputError(
+            f"{name!r}: member {member!r} must be {what}; got dtype {dtype.str}, shape {shape}"
+        )
+    count = 1
+    for d in shape:
+        count *= int(d)
+    if count * dtype.itemsize != len(raw) - fp.tell():
+        raise InputError(
+            f"{name!r}: member {member!r} declares shape {shape} ({count * dtype.itemsize} "
+            f"bytes) but holds {len(raw) - fp.tell()} bytes; the file is corrupted"
+        )
+    fp.seek(0)
+    return np.asarray(np.lib.format.read_array(fp, allow_pickle=False))
 
 
 def _json_default(obj: Any) -> Any:
