@@ -148,16 +148,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.csv:
         print(f"wrote {res.to_csv(args.csv)}")
     if args.plot:
+        import matplotlib.pyplot as plt
+
         from .viz.plotting import plot_figure3
 
-        fig = plot_figure3({ctrl.name: res})
+        fig = plot_figure3({ctrl.name: res}, band=sc.band)
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.plot, dpi=110)
+        plt.close(fig)
         print(f"wrote {args.plot}")
     return 0
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    import matplotlib.pyplot as plt
+
     from .model.puma import load_puma
     from .sim.scenarios import scenario_names
     from .studies.compare import compare
@@ -192,12 +197,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                 k: v for k, v in runs.items() if any(s in k for s in ("Kp=300", "Fuzzy"))
             } or runs
             figs = {
-                f"figure3_{sc.name}.png": plot_figure3(
-                    fig3,
-                    t_max=min(sc.t_final, 2.0),
-                    title=f"scenario '{sc.name}': classical vs fuzzy CTC (first 2 s)",
-                ),
-                f"figure3_all_{sc.name}.png": plot_figure3(runs, t_max=min(sc.t_final, 2.0)),
+                f"figure3_{sc.name}.png": plot_figure3(fig3, band=sc.band),
+                f"figure3_all_{sc.name}.png": plot_figure3(runs, band=sc.band),
                 # PD+G gains are in N m/rad, not 1/s^2: left out of the CTC gain plot
                 f"gains_{sc.name}.png": plot_gains(
                     {
@@ -205,16 +206,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                         for r in cmp.rows
                         if r.scenario == sc.name and r.controller != "pd_g"
                     },
-                    t_max=min(sc.t_final, 2.0),
                 ),
-                f"torques_{sc.name}.png": plot_torques(
-                    runs, t_max=min(sc.t_final, 2.0), tau_max=model.tau_max
-                ),
+                f"torques_{sc.name}.png": plot_torques(runs, tau_max=model.tau_max),
                 f"settling_{sc.name}.png": plot_settling(cmp, sc.name),
             }
             for fname, fig in figs.items():
                 fig.savefig(out / fname, dpi=100)
                 written.append(out / fname)
+                plt.close(fig)  # pyplot-managed figures: free them once written
     if args.save_results:
         for (sname, key), res in cmp.results.items():
             written.append(res.save(out / f"result_{sname}_{key}.npz"))

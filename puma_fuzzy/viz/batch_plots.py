@@ -10,7 +10,29 @@ import numpy as np
 from ..errors import ConfigurationError, InputError
 from ..results.batch_result import METRIC_NAMES, BatchResult
 
-__all__ = ["plot_error_envelope", "plot_metric_distributions"]
+__all__ = ["METRIC_LABELS", "plot_error_envelope", "plot_metric_distributions"]
+
+METRIC_LABELS: dict[str, tuple[str, str]] = {
+    "rms_error": ("RMS tracking error", "rad"),
+    "max_error": ("largest tracking error", "rad"),
+    "rms_error_after": ("RMS error after the transient", "rad"),
+    "max_error_after": ("largest error after the transient", "rad"),
+    "iae": ("integral of |e| (IAE)", "rad s"),
+    "itae": ("time-weighted integral of |e| (ITAE)", "rad s^2"),
+    "settling_time": ("settling time", "s"),
+    "peak_torque": ("peak |torque|", "N m"),
+    "rms_torque": ("RMS torque", "N m"),
+    "torque_variation": ("torque total variation", "N m"),
+}
+"""Metric name -> (plain-words name, SI unit) for titles and axis labels."""
+
+
+def _metric_label(name: str, degrees: bool) -> tuple[str, float, str]:
+    """(plain name, scale factor, unit) of a metric, angles in degrees when asked."""
+    text, unit = METRIC_LABELS.get(name, (name, ""))
+    if degrees and unit.startswith("rad"):
+        return text, float(np.rad2deg(1.0)), "deg" + unit[3:]
+    return text, 1.0, unit
 
 
 def plot_error_envelope(
@@ -64,10 +86,12 @@ def plot_error_envelope(
             result.t, lo[:, j], hi[:, j], alpha=0.45, color="C0", label=f"{pct[0]:g}-{pct[2]:g} %"
         )
         a.plot(result.t, mid[:, j], color="C1", lw=1.2, label=f"{pct[1]:g} %")
-        a.set_ylabel(f"e {names[j]} ({unit})")
+        a.set_ylabel(f"error $q_d - q$, {names[j]} ({unit})")
         a.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[0].set_title(f"tracking error over {int(keep.sum())} plants")
+    axes[0].legend(loc="upper right", fontsize=8, title="over the plants", title_fontsize=8)
+    ctrl = result.meta.get("controller")
+    who = f" of {ctrl}" if isinstance(ctrl, str) and ctrl else ""
+    axes[0].set_title(f"Tracking error{who} over {int(keep.sum())} plants (envelope per joint)")
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
     return fig
@@ -78,8 +102,13 @@ def plot_metric_distributions(
     metrics: Sequence[str] = ("rms_error", "max_error_after", "peak_torque"),
     *,
     bins: int = 30,
+    degrees: bool = True,
 ) -> Any:
-    """Histograms over plants of ``metrics`` (rows) per joint (columns); returns the Figure."""
+    """Histograms over plants of ``metrics`` (rows) per joint (columns); returns the Figure.
+
+    Vertical lines mark the 5th, 50th and 95th percentiles (in the legend). Angles are in
+    degrees when ``degrees`` (rad otherwise); every x axis carries its unit.
+    """
     import matplotlib.pyplot as plt
 
     unknown = [m for m in metrics if m not in METRIC_NAMES]
@@ -90,16 +119,39 @@ def plot_metric_distributions(
     names = result.meta.get("joint_names") or [f"joint{j + 1}" for j in range(n)]
     fig, axes = plt.subplots(len(metrics), n, figsize=(3.2 * n, 2.4 * len(metrics)), squeeze=False)
     for r, m in enumerate(metrics):
-        vals = result.metrics[m][keep]
+        text, k, unit = _metric_label(m, degrees)
+        vals = k * result.metrics[m][keep]
         for j in range(n):
             x = vals[:, j]
             x = x[np.isfinite(x)]
             a = axes[r, j]
             if x.size:
-                a.hist(x, bins=bins, color="C0", alpha=0.8)
-                for p, style in zip(np.percentile(x, [5, 50, 95]), (":", "-", ":"), strict=True):
-                    a.axvline(p, color="C1", ls=style, lw=1)
-            a.set_title(f"{m} {names[j]}", fontsize=9)
+                a.hist(x, bins=bins, color="C0", alpha=0.8, label="plants")
+                lines = zip(
+                    np.percentile(x, [5, 50, 95]),
+                    (":", "-", "--"),
+                    ("5 %", "median", "95 %"),
+                    strict=True,
+                )
+                for p, style, name in lines:
+                    a.axvline(p, color="C1", ls=style, lw=1.2, label=name)
+            else:
+                a.text(
+                    0.5,
+                    0.5,
+                    "no finite values",
+                    ha="center",
+                    va="center",
+                    transform=a.transAxes,
+                    fontsize=8,
+                )
+            a.set_title(f"{text}, {names[j]}", fontsize=9)
+            a.set_xlabel(f"{text} ({unit})" if unit else text, fontsize=8)
+            a.set_ylabel("plants", fontsize=8)
             a.grid(True, alpha=0.3)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        axes[0, -1].legend(handles, labels, fontsize=7, loc="upper right")
+    fig.suptitle(f"Metrics over {int(keep.sum())} plants (percentile lines: 5 %, median, 95 %)")
     fig.tight_layout()
     return fig

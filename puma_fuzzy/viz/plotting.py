@@ -1,12 +1,17 @@
 """Matplotlib figures of simulation results; every function returns the Figure.
 
 - :func:`plot_figure3`: the paper's Figure 3 layout, one column per joint ("segment"):
-  top q_d and q, bottom the error e, all controllers overlaid (degrees by default).
+  top q_d and q, bottom the error e with the settling band, all controllers overlaid
+  (degrees by default).
 - :func:`plot_gains`: Kp(t), Kv(t) per joint.
 - :func:`plot_torques`: tau(t) per joint, with the effort limits when given.
 - :func:`plot_settling`: settling time per joint and controller of one comparison scenario.
 
-Figures are built with the object API (no pyplot state) so they work headless and in tests.
+Figures are made with ``plt.figure()``, so pyplot manages them: they show in a notebook
+(inline backend) and with ``plt.show()``. Scripts that make many figures should
+``plt.close(fig)`` after saving. Each figure's title names the scenario of its runs
+(``result.meta["scenario"]``), and the time window is chosen from the runs
+(:func:`auto_window`) unless ``t_max`` is given.
 """
 
 from __future__ import annotations
@@ -18,10 +23,81 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import ConfigurationError
+from ..results.metrics import DEFAULT_BAND
 
-__all__ = ["plot_figure3", "plot_gains", "plot_settling", "plot_torques"]
+__all__ = ["auto_window", "plot_figure3", "plot_gains", "plot_settling", "plot_torques"]
 
 _STYLES = ["-", "--", "-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1))]
+_BAND_COLOUR = "gold"  # the settling band (controllers take C0, C1, ...: not this one)
+_LIMIT_COLOUR = "0.15"  # effort-limit lines: near-black, dashed
+_MIN_WINDOW = 2.0  # s: the shortest automatic time window
+_AFTER_DISTURBANCE = 2.0  # s shown after a disturbance starts
+
+
+def _figure(**kwargs: Any) -> Figure:
+    """Make a pyplot-managed figure (shown by inline backends and ``plt.show()``)."""
+    import matplotlib.pyplot as plt
+
+    return plt.figure(**kwargs)
+
+
+def _scenario_name(runs: Mapping[str, Any]) -> str | None:
+    names = {str(r.meta["scenario"]) for r in runs.values() if r.meta.get("scenario")}
+    return next(iter(names)) if len(names) == 1 else None
+
+
+def _with_scenario(text: str, runs: Mapping[str, Any]) -> str:
+    name = _scenario_name(runs)
+    return f"Scenario '{name}': {text}" if name else text
+
+
+def _disturbance_onset(runs: Mapping[str, Any]) -> float | None:
+    """Earliest time (s) an external torque acts in any run, None without one."""
+    onsets = []
+    for r in runs.values():
+        on = np.nonzero(np.any(np.asarray(r.tau_ext) != 0.0, axis=1))[0]
+        if on.size:
+            onsets.append(float(r.t[on[0]]))
+    return min(onsets) if onsets else None
+
+
+def auto_window(results: Any, band: float = DEFAULT_BAND) -> float:
+    """Return the end (s) of the time window worth showing for ``results``.
+
+    The window ends at the latest of: 2 s; when an external torque acts (``tau_ext``
+    non-zero), its onset + 2 s; otherwise 1.25 x the latest time any joint of any run is
+    outside the settling ``band`` (rad) after the start, or the whole run if a run never
+    settles. It never passes the shortest run's end.
+    """
+    runs = _as_mapping(results)
+    t_end = min(float(r.t[-1]) for r in runs.values())
+    ends = [_MIN_WINDOW]
+    onset = _disturbance_onset(runs)
+    if onset is not None:
+        ends.append(onset + _AFTER_DISTURBANCE)
+    else:
+        for r in runs.values():
+            out = np.nonzero(np.any(np.abs(r.e) > band, axis=1))[0]
+            if out.size:
+                last = int(out[-1])
+                ends.append(t_end if last == r.t.size - 1 else 1.25 * float(r.t[last]))
+    return float(min(t_end, max(ends)))
+
+
+def _resolve_window(runs: Mapping[str, Any], t_max: Any, band: float) -> float | None:
+    if isinstance(t_max, str):
+        if t_max != "auto":
+            raise ConfigurationError(
+                f"t_max must be a time (s), None (whole run) or 'auto'; got {t_max!r}"
+            )
+        return auto_window(runs, band)
+    return None if t_max is None else float(t_max)
+
+
+def _window_note(runs: Mapping[str, Any], t_max: float | None) -> str:
+    if t_max is None or t_max >= min(float(r.t[-1]) for r in runs.values()):
+        return ""
+    return f" (first {t_max:.3g} s)"
 
 
 def _as_mapping(results: Any) -> dict[str, Any]:
@@ -72,24 +148,31 @@ def plot_figure3(
     *,
     joints: Any = None,
     units: str = "deg",
-    t_max: float | None = None,
+    t_max: Any = "auto",
     title: str | None = None,
+    band: float = DEFAULT_BAND,
 ) -> Figure:
     """Paper Figure 3 layout: per joint, q_d vs q (top) and the error q_d - q (bottom).
+
+    The error panels shade the settling band +-``band`` that the settling time refers to.
 
     Args:
         results: dict label -> SimulationResult (e.g. {"CTC": ..., "FLC": ...}), or a list.
         joints: indices to show (default all).
         units: "deg" or "rad" for the axes.
-        t_max: show t <= t_max only (s).
-        title: optional figure title.
+        t_max: show t <= t_max only (s); "auto" (default) chooses it with
+            :func:`auto_window`; None shows the whole run.
+        title: figure title (default: the scenario and what is shown).
+        band: settling band (rad), 0.1 deg by default.
 
     """
     runs = _as_mapping(results)
     first = next(iter(runs.values()))
     js = _joints(first, joints)
     k, unit = _scale(units)
-    fig = Figure(figsize=(4.2 * len(js), 6.0), layout="constrained")
+    t_max = _resolve_window(runs, t_max, band)
+    onset = _disturbance_onset(runs)
+    fig = _figure(figsize=(4.2 * len(js), 6.0), layout="constrained")
     axes = fig.subplots(2, len(js), squeeze=False, sharex=True)
     for c, j in enumerate(js):
         ax_q, ax_e = axes[0, c], axes[1, c]
@@ -105,22 +188,44 @@ def plot_figure3(
         ax_q.set_ylabel(f"position ({unit})")
         ax_e.set_ylabel(f"error $q_d - q$ ({unit})")
         ax_e.axhline(0.0, color="0.6", lw=0.6)
+        ax_e.axhspan(
+            -k * band,
+            k * band,
+            color=_BAND_COLOUR,
+            alpha=0.25,
+            lw=0,
+            label=f"settling band $\\pm${k * band:.2g} {unit}",
+        )
+        if onset is not None and (t_max is None or onset <= t_max):
+            ax_e.axvline(
+                onset, color="0.3", ls=":", lw=1.0, label=f"disturbance from {onset:.3g} s"
+            )
         ax_e.set_xlabel("t (s)")
+        ax_q.set_xlabel("t (s)")
         ax_q.grid(alpha=0.3)
         ax_e.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8, loc="best")
     axes[1, 0].legend(fontsize=8, loc="best")
+    if title is None:
+        title = _with_scenario("desired and actual joint positions, tracking error", runs)
+        title += _window_note(runs, t_max)
     if title:
         fig.suptitle(title)
     return fig
 
 
-def plot_gains(results: Any, *, joints: Any = None, t_max: float | None = None) -> Figure:
-    """Kp(t) (top, 1/s^2) and Kv(t) (bottom, 1/s) per joint, all results overlaid."""
+def plot_gains(
+    results: Any, *, joints: Any = None, t_max: Any = "auto", title: str | None = None
+) -> Figure:
+    """Kp(t) (top, 1/s^2) and Kv(t) (bottom, 1/s) per joint, all results overlaid.
+
+    ``t_max``: end of the time window (s), "auto" (:func:`auto_window`) or None (whole run).
+    """
     runs = _as_mapping(results)
     first = next(iter(runs.values()))
     js = _joints(first, joints)
-    fig = Figure(figsize=(4.2 * len(js), 5.5), layout="constrained")
+    t_max = _resolve_window(runs, t_max, DEFAULT_BAND)
+    fig = _figure(figsize=(4.2 * len(js), 5.5), layout="constrained")
     axes = fig.subplots(2, len(js), squeeze=False, sharex=True)
     for c, j in enumerate(js):
         for i, (label, r) in enumerate(runs.items()):
@@ -131,21 +236,36 @@ def plot_gains(results: Any, *, joints: Any = None, t_max: float | None = None) 
         axes[0, c].set_title(f"joint {j + 1} ({first.joint_names[j]})")
         axes[0, c].set_ylabel("$K_p$ (1/s$^2$)")
         axes[1, c].set_ylabel("$K_v$ (1/s)")
+        axes[0, c].set_xlabel("t (s)")
         axes[1, c].set_xlabel("t (s)")
         axes[0, c].grid(alpha=0.3)
         axes[1, c].grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
+    if title is None:
+        title = _with_scenario("scheduled gains", runs) + _window_note(runs, t_max)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
 def plot_torques(
-    results: Any, *, joints: Any = None, t_max: float | None = None, tau_max: Any = None
+    results: Any,
+    *,
+    joints: Any = None,
+    t_max: Any = "auto",
+    tau_max: Any = None,
+    title: str | None = None,
 ) -> Figure:
-    """tau(t) per joint (N m), all results overlaid; dashed lines at +-tau_max if given."""
+    """tau(t) per joint (N m), all results overlaid; dashed lines at +-tau_max if given.
+
+    ``t_max``: end of the time window (s), "auto" (:func:`auto_window`) or None (whole run).
+    The effort-limit lines are near-black (no controller's colour) and in the legend.
+    """
     runs = _as_mapping(results)
     first = next(iter(runs.values()))
     js = _joints(first, joints)
-    fig = Figure(figsize=(4.2 * len(js), 3.2), layout="constrained")
+    t_max = _resolve_window(runs, t_max, DEFAULT_BAND)
+    fig = _figure(figsize=(4.2 * len(js), 3.6), layout="constrained")
     axes = fig.subplots(1, len(js), squeeze=False)[0]
     lim = (
         None if tau_max is None else np.broadcast_to(np.asarray(tau_max, float), (first.n_joints,))
@@ -156,27 +276,42 @@ def plot_torques(
             w = _window(r.t, t_max)
             ax.plot(r.t[w], r.tau[w, j], ls=_STYLES[i % len(_STYLES)], lw=1.0, label=label)
         if lim is not None and np.isfinite(lim[j]):
-            for s in (1, -1):
-                ax.axhline(s * lim[j], color="r", ls="--", lw=0.8)
+            limit = [
+                ax.axhline(
+                    s * lim[j],
+                    color=_LIMIT_COLOUR,
+                    ls=(0, (4, 2)),
+                    lw=1.0,
+                    label=f"effort limit $\\pm${lim[j]:.4g} N m" if s == 1 else None,
+                )
+                for s in (1, -1)
+            ]
+            if c > 0:  # the first panel's legend names the controllers and its limit
+                ax.legend(handles=limit[:1], fontsize=8)
         ax.set_title(f"joint {j + 1} ({first.joint_names[j]})")
         ax.set_xlabel("t (s)")
         ax.set_ylabel(r"$\tau$ (N m)")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
+    if title is None:
+        title = _with_scenario("joint torques", runs) + _window_note(runs, t_max)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
 def plot_settling(comparison: Any, scenario: str) -> Figure:
     """Draw bars of the settling time per joint for every controller of ``scenario``.
 
-    "Never" is drawn hatched at the run length; the legend gives each controller's peak torque.
+    "Never" is drawn hatched at the run length; the legend gives each controller's peak
+    torque, the largest peak |tau| over its joints.
     """
     rows = [r for r in comparison.rows if r.scenario == scenario]
     if not rows:
         raise ConfigurationError(f"no rows for scenario {scenario!r} in this comparison")
     n = len(rows[0].metrics.settling_time)
     t_final = comparison.scenarios[scenario].t_final
-    fig = Figure(figsize=(7.5, 4.6), layout="constrained")
+    fig = _figure(figsize=(7.5, 4.6), layout="constrained")
     ax = fig.subplots()
     width = 0.8 / len(rows)
     x = np.arange(n)
@@ -196,8 +331,19 @@ def plot_settling(comparison: Any, scenario: str) -> Figure:
                 b.set_hatch("//")
                 b.set_alpha(0.4)
     ax.set_xticks(x, [f"joint {j + 1}" for j in range(n)])
-    ax.set_ylabel(f"settling time to {np.rad2deg(rows[0].metrics.band[0]):.2g} deg (s)")
-    ax.set_title(f"scenario '{scenario}' (hatched: never settles)")
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
+    band = np.rad2deg(rows[0].metrics.band[0])
+    ax.set_ylabel(f"settling time to $\\pm${band:.2g} deg (s)")
+    ax.set_title(
+        f"Scenario '{scenario}': settling time per joint (hatched: never settles "
+        f"within {t_final:g} s)"
+    )
+    ax.legend(
+        fontsize=7,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.08),
+        ncol=2,
+        title="peak = largest |$\\tau$| over the joints and the run",
+        title_fontsize=7,
+    )
     ax.grid(axis="y", alpha=0.3)
     return fig
