@@ -56,7 +56,9 @@ def test_joint_naming_a_missing_link(tmp_path):
 @pytest.mark.parametrize("mass", ["-1.0", "0", "nan"])
 def test_non_positive_mass(tmp_path, mass):
     path = _bad(tmp_path, '<mass value="8.767"/>', f'<mass value="{mass}"/>')
-    with pytest.raises(ModelError, match=r"link 'link3': mass .* (must be > 0|must be finite)"):
+    with pytest.raises(
+        ModelError, match=r"link 'link3'.*mass.*(must be > 0|must be finite|is not a number)"
+    ):
         puma_fuzzy.load_robot(path)
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from .puma600 import make_parameters, puma600_urdf
-from .robot import Robot, robot_from_file, urdf_friction, urdf_limits
+from .robot import Robot, build_checked_model, robot_from_file, urdf_friction, urdf_limits
 from .urdf_check import check_urdf_text
 
 __all__ = ["PUMA_URDF", "load_puma"]
@@ -61,8 +61,9 @@ def load_puma(
         robot.parameters = params
         return robot
     text = puma600_urdf(params)
-    summary = check_urdf_text(text, source="generated puma600 URDF")
-    model = pin.buildModelFromXML(text)
+    source = "generated puma600 URDF"
+    summary = check_urdf_text(text, source=source)
+    model = build_checked_model(summary, source, text=text)
     if params.armature:
         model.armature[:] = np.asarray(params.motor_inertia)
     visual = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.VISUAL)

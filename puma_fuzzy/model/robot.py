@@ -8,6 +8,15 @@ M, C v + G (= h), G come from Pinocchio (CRBA, RNEA, ABA). Pinocchio reads the U
 ``<dynamics damping= friction=>`` into ``model.damping``/``model.friction`` but never applies
 them; :class:`Robot` applies F(v) itself. A smooth variant ``Fc tanh(v / v_s)`` is chosen per
 Robot with ``friction_model="tanh"`` and ``friction_velocity_scale=v_s`` (rad/s).
+
+Input range: the validated methods accept finite q, v, a, tau with every entry of magnitude
+<= :data:`STATE_LIMIT` (1e50, SI units) and raise :class:`~puma_fuzzy.errors.InputError`
+beyond it. With the URDF check's bound on lengths, masses and inertias (<= 1e12,
+:data:`~puma_fuzzy.model.urdf_check.MAX_MAGNITUDE`) the largest term, about
+m (l + q)^2 v^2 <= 1e12 * 1e100 * 1e100, stays far below the double range (1.8e308). As a
+backstop, a non-finite result (a model built another way, a singular M(q) in
+:meth:`Robot.forward_dynamics`) raises InputError naming the input of largest magnitude;
+no validated method returns NaN or inf.
 """
 
 from __future__ import annotations
@@ -24,12 +33,24 @@ from numba import njit
 
 from .._validation import finite_array, per_joint, state_array
 from ..errors import InputError, ModelError
-from .urdf_check import UrdfSummary, check_urdf_file
+from .urdf_check import (
+    MAX_DOF,
+    MAX_JOINTS,
+    MAX_LINKS,
+    MAX_MAGNITUDE,
+    UrdfSummary,
+    check_urdf_file,
+    verify_model,
+)
 
 #: example-robot-data names tested with this toolkit (any name of its loaders also works).
 EXAMPLE_ROBOTS = ("ur5", "panda", "double_pendulum")
 
 FRICTION_MODELS = ("sign", "tanh")
+
+#: Largest magnitude of any entry of q (rad or m), v (rad/s, m/s), a (rad/s^2) and tau
+#: (N m, N) accepted by the validated dynamics methods (see the module docstring).
+STATE_LIMIT = 1e50
 
 
 def _readonly(x: Any) -> np.ndarray:
@@ -167,6 +188,15 @@ class Robot:
     def _states(self, **arrays: tuple[Any, int]) -> tuple[int | None, list[np.ndarray]]:
         """Validate named arrays; return (batch size or None, arrays as (B, n) or (n,))."""
         checked = [state_array(name, x, n) for name, (x, n) in arrays.items()]
+        for name, arr in zip(arrays, checked, strict=True):
+            if arr.size and np.abs(arr).max() > STATE_LIMIT:
+                index = np.unravel_index(int(np.abs(arr).argmax()), arr.shape)
+                where = index[0] if len(index) == 1 else tuple(int(i) for i in index)
+                raise InputError(
+                    f"{name} = {float(arr[index])!r} at index {where} exceeds |{name}| <= "
+                    f"{STATE_LIMIT:g} (puma_fuzzy.model.robot.STATE_LIMIT, SI units); "
+                    "dynamics that large overflow a double: scale the input down"
+                )
         batch = {arr.shape[0] for arr in checked if arr.ndim == 2}
         if len(batch) > 1:
             shapes = {name: arr.shape for name, arr in zip(arrays, checked, strict=True)}
@@ -189,6 +219,20 @@ class Robot:
             else np.empty((0,) + np.shape(fn(*[np.zeros(a.shape[1]) for a in arrays])))
         )
 
+    @staticmethod
+    def _finite(method: str, out: np.ndarray, **inputs: np.ndarray) -> np.ndarray:
+        """Return ``out`` if finite, else raise InputError naming the largest input."""
+        if np.isfinite(out).all():
+            return out
+        sizes = {k: float(np.abs(v).max()) if v.size else 0.0 for k, v in inputs.items()}
+        worst = max(sizes, key=lambda k: sizes[k])
+        shown = ", ".join(f"max |{k}| = {v:.3g}" for k, v in sizes.items())
+        raise InputError(
+            f"{method}({', '.join(inputs)}) is not finite for these inputs ({shown}); the "
+            f"largest is {worst}: values that large overflow this model's dynamics (or M(q) "
+            f"is singular there); scale {worst} down"
+        )
+
     def _frame_id(self, frame: str) -> int:
         if not self.model.existFrame(frame):
             names = [f.name for f in self.model.frames]
@@ -209,46 +253,52 @@ class Robot:
             M = pin.crba(self.model, self._data, qi)
             return np.triu(M) + np.triu(M, 1).T
 
-        return self._map(one, batch, arrays)
+        return self._finite("mass_matrix", self._map(one, batch, arrays), q=arrays[0])
 
     def nonlinear_effects(self, q: Any, v: Any) -> np.ndarray:
         """Return h(q, v) = C(q, v) v + G(q), N m (no friction)."""
         batch, arrays = self._states(q=(q, self.nq), v=(v, self.nv))
-        return self._map(
+        out = self._map(
             lambda qi, vi: pin.nonLinearEffects(self.model, self._data, qi, vi), batch, arrays
         )
+        return self._finite("nonlinear_effects", out, q=arrays[0], v=arrays[1])
 
     def gravity(self, q: Any) -> np.ndarray:
         """G(q) = dV/dq, the torque that holds the arm still, N m."""
         batch, arrays = self._states(q=(q, self.nq))
-        return self._map(
+        out = self._map(
             lambda qi: pin.computeGeneralizedGravity(self.model, self._data, qi), batch, arrays
         )
+        return self._finite("gravity", out, q=arrays[0])
 
     def coriolis_matrix(self, q: Any, v: Any) -> np.ndarray:
         """C(q, v) with C v the Coriolis/centrifugal torque and dM/dt - 2C skew-symmetric."""
         batch, arrays = self._states(q=(q, self.nq), v=(v, self.nv))
-        return self._map(
+        out = self._map(
             lambda qi, vi: pin.computeCoriolisMatrix(self.model, self._data, qi, vi), batch, arrays
         )
+        return self._finite("coriolis_matrix", out, q=arrays[0], v=arrays[1])
 
     def friction(self, v: Any) -> np.ndarray:
         """F(v) = Fv v + Fc sign(v) (or Fc tanh(v / v_s) with friction_model="tanh"), N m."""
         (v_arr,) = self._states(v=(v, self.nv))[1]
-        return np.array(self._friction(v_arr))
+        return self._finite("friction", np.array(self._friction(v_arr)), v=v_arr)
 
     def inverse_dynamics(self, q: Any, v: Any, a: Any, friction: bool = True) -> np.ndarray:
         """Return tau = M(q) a + C(q, v) v + G(q) [+ F(v)] (RNEA), N m."""
         batch, arrays = self._states(q=(q, self.nq), v=(v, self.nv), a=(a, self.nv))
         tau = self._map(self._rnea, batch, arrays)
-        return tau + self._friction(arrays[1]) if friction else tau
+        out = tau + self._friction(arrays[1]) if friction else tau
+        return self._finite("inverse_dynamics", out, q=arrays[0], v=arrays[1], a=arrays[2])
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any, friction: bool = True) -> np.ndarray:
         """Return the acceleration a = M(q)^-1 (tau - C(q, v) v - G(q) [- F(v)]) (ABA), rad/s^2."""
         batch, arrays = self._states(q=(q, self.nq), v=(v, self.nv), tau=(tau, self.nv))
+        given = list(arrays)
         if friction:
             arrays[2] = arrays[2] - self._friction(arrays[1])
-        return self._map(self._aba, batch, arrays)
+        out = self._map(self._aba, batch, arrays)
+        return self._finite("forward_dynamics", out, q=given[0], v=given[1], tau=given[2])
 
     def frame_position(self, q: Any, frame: str | None = None) -> np.ndarray:
         """World position (m) of ``frame`` (default: the end-effector frame), (3,) or (B, 3)."""
@@ -259,7 +309,7 @@ class Robot:
             pin.framesForwardKinematics(self.model, self._data, qi)
             return self._data.oMf[fid].translation.copy()
 
-        return self._map(one, batch, arrays)
+        return self._finite("frame_position", self._map(one, batch, arrays), q=arrays[0])
 
     def total_mass(self) -> float:
         """Sum of the link masses, kg."""
@@ -298,20 +348,32 @@ class Robot:
         )
         s_f = per_joint("friction_scale", friction_scale, self.nv, positive=True)
         payload = float(finite_array("payload_mass", payload_mass))
-        if payload < 0:
-            raise InputError(f"payload_mass must be >= 0 kg; got {payload_mass!r}")
+        if not 0 <= payload <= MAX_MAGNITUDE:
+            raise InputError(
+                f"payload_mass must be >= 0 kg and <= {MAX_MAGNITUDE:g} kg; got {payload_mass!r}"
+            )
         com = np.zeros(3) if payload_com is None else finite_array("payload_com", payload_com)
         if com.shape != (3,):
             raise InputError(
                 f"payload_com must have shape (3,) (m, in the end-effector frame); "
                 f"got shape {com.shape}"
             )
+        if np.abs(com).max() > MAX_MAGNITUDE:
+            raise InputError(
+                f"payload_com must be within {MAX_MAGNITUDE:g} m of the frame; got {com.tolist()}"
+            )
         model = pin.Model(self.model)
         for j in range(1, model.njoints):
             inertia = model.inertias[j]
-            model.inertias[j] = pin.Inertia(
-                inertia.mass * s_m[j - 1], inertia.lever.copy(), inertia.inertia * s_i[j - 1]
-            )
+            mass, rot = inertia.mass * s_m[j - 1], inertia.inertia * s_i[j - 1]
+            if not (mass <= MAX_MAGNITUDE and np.abs(rot).max() <= MAX_MAGNITUDE):
+                raise InputError(
+                    f"mass_scale/inertia_scale make body {j} ({model.names[j]!r}) {mass:.3g} kg "
+                    f"with inertia up to {np.abs(rot).max():.3g} kg m^2, beyond "
+                    f"{MAX_MAGNITUDE:g} (puma_fuzzy.model.urdf_check.MAX_MAGNITUDE); "
+                    "use smaller scales"
+                )
+            model.inertias[j] = pin.Inertia(mass, inertia.lever.copy(), rot)
         if payload > 0:
             frame = model.frames[self._frame_id(self.end_effector_frame)]
             lever = frame.placement.act(com)
@@ -392,13 +454,52 @@ def _geometry(model: pin.Model, path: Path, kind: Any) -> pin.GeometryModel | No
         return None
 
 
-def robot_from_file(path: Path, **options: Any) -> Robot:
-    """Check and load a URDF file into a :class:`Robot`."""
-    summary = check_urdf_file(path)
+def check_moves_mass(model: pin.Model, source: str) -> None:
+    """Raise ModelError if some joint moves no inertia (a zero row of M, NaN accelerations).
+
+    Checked at the neutral configuration: ``M[i, i] = 0`` means the subtree the joint
+    carries has no mass and no rotational inertia about the joint.
+    """
+    M = pin.crba(model, model.createData(), pin.neutral(model))
+    diag = np.diag(M)
+    for j in range(1, model.njoints):
+        sl = slice(model.idx_vs[j], model.idx_vs[j] + model.nvs[j])
+        if not (diag[sl] > 0).all():
+            raise ModelError(
+                f"{source}: joint '{model.names[j]}' moves no mass (M[{sl.start}, {sl.start}] "
+                f"= {float(diag[sl].min())!r} at the neutral configuration), so its "
+                "acceleration is undefined: give a link it carries an <inertial> with mass > 0, "
+                "or make the joint fixed",
+                element=model.names[j],
+            )
+
+
+def build_checked_model(
+    summary: UrdfSummary, source: str, *, path: Path | None = None, text: str | None = None
+) -> pin.Model:
+    """Build the Pinocchio model of a checked URDF and verify it (ModelError on any mismatch)."""
     try:
-        model = pin.buildModelFromUrdf(str(path))
+        model = (
+            pin.buildModelFromUrdf(str(path)) if path is not None else (pin.buildModelFromXML(text))
+        )
     except Exception as exc:
-        raise ModelError(f"{path}: Pinocchio could not build a model ({exc})") from exc
+        raise ModelError(f"{source}: Pinocchio could not build a model ({exc})") from exc
+    verify_model(model, summary, source)
+    check_moves_mass(model, source)
+    return model
+
+
+def robot_from_file(
+    path: Path,
+    *,
+    max_dof: int = MAX_DOF,
+    max_joints: int = MAX_JOINTS,
+    max_links: int = MAX_LINKS,
+    **options: Any,
+) -> Robot:
+    """Check and load a URDF file into a :class:`Robot` (size limits as in ``urdf_check``)."""
+    summary = check_urdf_file(path, max_dof=max_dof, max_joints=max_joints, max_links=max_links)
+    model = build_checked_model(summary, str(path), path=path)
     visual = _geometry(model, path, pin.GeometryType.VISUAL)
     collision = _geometry(model, path, pin.GeometryType.COLLISION)
     fv, fc = urdf_friction(model, summary)
@@ -449,6 +550,8 @@ def load_robot(
     *,
     friction_model: str = "sign",
     friction_velocity_scale: float = 0.01,
+    max_dof: int = MAX_DOF,
+    max_joints: int = MAX_JOINTS,
 ) -> Robot:
     """Robot from a URDF path or an example-robot-data name ("ur5", "panda", "double_pendulum").
 
@@ -458,10 +561,17 @@ def load_robot(
     "unspecified", also give inf). Models are kept as loaded (panda keeps its two finger
     joints: nq = 9).
 
+    ``max_dof`` and ``max_joints`` bound the size of a URDF file (defaults
+    :data:`~puma_fuzzy.model.urdf_check.MAX_DOF` = 200 and ``MAX_JOINTS`` = 1000); the file
+    size is bounded by ``MAX_URDF_BYTES``. After Pinocchio builds the model its bodies
+    (mass, centre of mass, inertia), joint placements and axes are compared with the file,
+    and every joint must move some mass.
+
     Raises:
         FileNotFoundError: ``source`` looks like a path (has a suffix or a separator) that
             does not exist.
-        ModelError: the URDF is malformed or physically impossible; unknown robot name.
+        ModelError: the URDF is malformed, too large or physically impossible; Pinocchio
+            read it differently from the file; unknown robot name.
 
     """
     options: dict[str, Any] = {
@@ -469,5 +579,5 @@ def load_robot(
         "friction_velocity_scale": friction_velocity_scale,
     }
     if isinstance(source, Path) or any(s in str(source) for s in ("/", "\\", ".")):
-        return robot_from_file(Path(source), **options)
+        return robot_from_file(Path(source), max_dof=max_dof, max_joints=max_joints, **options)
     return _robot_from_name(str(source), **options)
