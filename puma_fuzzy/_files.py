@@ -37,8 +37,7 @@ def _path_error(p: Path, what: str) -> InputError | None:
     """Describe why ``p`` cannot be written as a file, or return None if it looks writable."""
     if p.is_dir():
         return InputError(
-            f"{what} {str(p)!r} is a directory; give a file path inside it, "
-            f"e.g. {str(p / ('out' + (p.suffix or '.dat')))!r}"
+            f"{what} {str(p)!r} is a directory; give the path of a file (inside it, or elsewhere)"
         )
     base = _nearest_existing(p.parent)
     if not base.is_dir():
@@ -148,9 +147,11 @@ def atomic_write(
             os.replace(tmp, p)
         except IsADirectoryError as exc:  # the target became a directory meanwhile
             raise InputError(f"{what} {str(p)!r} is a directory; give a file path") from exc
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, InputError) and not exc.filename:
+            exc.filename = str(p)  # "[Errno 28] No space left on device: 'path'"
         raise
     _fsync_dir(p.parent)
     return p

@@ -9,7 +9,11 @@ Subcommands:
   ``--out DIR`` and prints the table and the plain-words verdicts.
 - ``animate``: a saved result as a standalone meshcat HTML page (needs puma_fuzzy.viz.viewer).
 
-Errors of the toolkit print ``error: ...`` and exit with status 2.
+Errors a user can cause (bad arguments, output paths that are a directory, lie under a
+regular file or are not writable, missing or corrupt input files, a failed write) print
+``error: ...`` and exit with status 2; every file is written atomically (an earlier file
+survives a failed write). Ctrl-C exits with status 130; ``compare`` first writes the
+metrics of the runs that had finished.
 """
 
 from __future__ import annotations
@@ -23,16 +27,49 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .errors import MissingDependencyError, PumaFuzzyError
+from ._files import atomic_write, check_output_path
+from .errors import ConfigurationError, InputError, MissingDependencyError, PumaFuzzyError
 
 __all__ = ["build_parser", "main"]
 
 _CONTROLLER_KEYS = ("ctc", "fuzzy", "ctc_max", "pd_g")
 
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
+
 
 def _say(quiet: bool, *msg: Any) -> None:
     if not quiet:
         print(*msg, file=sys.stderr, flush=True)
+
+
+def _figure_format(path: str | Path) -> str:
+    """Return matplotlib's format for ``path`` from its suffix (none: png), or raise."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    fmt = Path(path).suffix.lower().lstrip(".") or "png"
+    supported = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in supported:
+        raise InputError(
+            f"figure file {str(path)!r}: matplotlib cannot write {fmt!r} files; "
+            f"use one of {sorted(supported)} (e.g. .png)"
+        )
+    return fmt
+
+
+def _save_figure(fig: Any, path: str | Path, dpi: int) -> Path:
+    """Save ``fig`` atomically (an earlier file survives a failed write)."""
+    fmt = _figure_format(path)
+    return atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), what="figure file")
+
+
+def _check_output_dir(out: Path) -> None:
+    """Refuse, before any run, an output directory that is a file or cannot be written."""
+    if out.exists() and not out.is_dir():
+        raise InputError(
+            f"--out {str(out)!r} is a regular file, not a directory; give a directory "
+            f"(it is created if missing)"
+        )
+    check_output_path(out / "metrics.json", "file in --out")
 
 
 def _scenario(name: str, args: argparse.Namespace) -> Any:
@@ -119,11 +156,26 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _npz_path(out: str) -> Path:
+    """Return the path ``SimulationResult.save(out)`` writes (it adds .npz when missing)."""
+    p = Path(out)
+    if p.suffix == ".npz" or p.is_dir():
+        return p
+    return p.with_suffix(p.suffix + ".npz") if p.suffix else p.with_suffix(".npz")
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .model.puma import load_puma
     from .results.metrics import compute_metrics
     from .studies.compare import make_controller
 
+    # every output path is checked before the run, not after minutes of simulation
+    check_output_path(_npz_path(args.out), "--out result file")
+    if args.csv:
+        check_output_path(args.csv, "--csv file")
+    if args.plot:
+        check_output_path(args.plot, "--plot file")
+        _figure_format(args.plot)
     sc = _scenario(args.scenario, args)
     model = load_puma()
     plant = sc.plant(model)
@@ -153,11 +205,33 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         from .viz.plotting import plot_figure3
 
         fig = plot_figure3({ctrl.name: res}, band=sc.band)
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.plot, dpi=110)
+        _save_figure(fig, args.plot, 110)
         plt.close(fig)
         print(f"wrote {args.plot}")
     return 0
+
+
+def _write_interrupted(exc: KeyboardInterrupt, out: Path, save_results: bool) -> int:
+    """After Ctrl-C in compare: write the finished runs' metrics, say so on stderr, 130."""
+    partial = getattr(exc, "partial", None)
+    planned = getattr(exc, "planned", "?")
+    if partial is None or not partial.rows:
+        print(
+            f"interrupted: no run had finished; nothing written to {out}",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    written = [partial.to_json(out / "metrics.json"), partial.to_csv(out / "metrics.csv")]
+    if save_results:
+        for (sname, key), res in partial.results.items():
+            written.append(res.save(out / f"result_{sname}_{key}.npz"))
+    runs = ", ".join(f"{r.scenario}/{r.controller}" for r in partial.rows)
+    print(
+        f"interrupted: {len(partial.rows)} of {planned} runs had finished ({runs}); wrote "
+        f"their metrics to {', '.join(str(p) for p in written)} (no figures)",
+        file=sys.stderr,
+    )
+    return EXIT_INTERRUPTED
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -172,19 +246,27 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if "all" in names:
         names = scenario_names()
     keys = [k.strip() for k in args.controllers.split(",") if k.strip()]
+    if not keys:
+        raise ConfigurationError(
+            f"--controllers {args.controllers!r} names no controller; give a comma-separated "
+            f"subset of {','.join(_CONTROLLER_KEYS)}"
+        )
     scs = [_scenario(n, args) for n in names]
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _check_output_dir(out)
     t0 = time.perf_counter()
     model = load_puma()
-    cmp = compare(
-        scs,
-        keys,
-        model=model,
-        equal_peak=args.equal_peak,
-        quiet=args.quiet,
-        progress=None if args.quiet else (lambda msg: _say(False, f"  running {msg}")),
-    )
+    try:
+        cmp = compare(
+            scs,
+            keys,
+            model=model,
+            equal_peak=args.equal_peak,
+            quiet=args.quiet,
+            progress=None if args.quiet else (lambda msg: _say(False, f"  running {msg}")),
+        )
+    except KeyboardInterrupt as exc:
+        return _write_interrupted(exc, out, args.save_results)
     written = [cmp.to_json(out / "metrics.json"), cmp.to_csv(out / "metrics.csv")]
     if args.plots:
         for sc in scs:
@@ -211,8 +293,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                 f"settling_{sc.name}.png": plot_settling(cmp, sc.name),
             }
             for fname, fig in figs.items():
-                fig.savefig(out / fname, dpi=100)
-                written.append(out / fname)
+                written.append(_save_figure(fig, out / fname, 100))
                 plt.close(fig)  # pyplot-managed figures: free them once written
     if args.save_results:
         for (sname, key), res in cmp.results.items():
@@ -249,8 +330,12 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise MissingDependencyError(
             "puma_fuzzy.viz.viewer has no export_html(); update puma_fuzzy to animate results"
         )
+    html = Path(args.html)
+    if html.suffix.lower() not in (".html", ".htm"):
+        raise InputError(f"--html {args.html!r} must end in .html; e.g. {str(html) + '.html'!r}")
+    check_output_path(html, "--html file")
     res = SimulationResult.load(args.result)
-    path = export(res, args.html, speed=args.speed)
+    path = export(res, html, speed=args.speed)
     print(f"wrote {path}")
     return 0
 
@@ -264,13 +349,24 @@ _COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``puma-fuzzy``; return the exit status (0 ok, 2 on a toolkit error)."""
+    """Run ``puma-fuzzy``; return the exit status.
+
+    0: done. 2: an error the user can fix (bad argument, path or input file, a failed
+    write such as a full disk): one ``error: ...`` line on stderr, no traceback.
+    130: interrupted by Ctrl-C (``compare`` first writes the finished runs).
+    """
     args = build_parser().parse_args(argv)
     try:
         return _COMMANDS[args.command](args)
     except PumaFuzzyError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. disk full while writing; earlier files are intact
+        print(f"error: {exc}; files written before are unchanged", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -134,7 +134,7 @@ def test_output_paths_a_user_can_get_wrong(tmp_path):
     regular = tmp_path / "plain.txt"
     regular.write_text("x")
     res = _result()
-    with pytest.raises(InputError, match=r"'.*adir' is a directory; give a file path inside it"):
+    with pytest.raises(InputError, match=r"'.*adir' is a directory; give the path of a file"):
         check_output_path(tmp_path / "adir")
     with pytest.raises(InputError, match=r"lies under '.*plain.txt', which is a regular file"):
         res.save(regular / "sub" / "r.npz")
@@ -160,3 +160,30 @@ def test_unwritable_directory_is_an_input_error(tmp_path):
         check_output_path(target)
     with pytest.raises(InputError, match="is not writable"):
         _result().save(target)
+
+
+def test_export_html_is_atomic_and_bounded(tmp_path, monkeypatch):
+    pytest.importorskip("meshcat")
+    from puma_fuzzy.errors import ConfigurationError
+    from puma_fuzzy.viz.viewer import MAX_FRAMES, export_html
+
+    res = _result(T=11)
+    path = export_html(res, tmp_path / "a.html")
+    path.write_bytes(b"earlier page")
+    # fps=1e9 would record 5e7 frames (gigabytes): refused before anything is allocated
+    with pytest.raises(
+        ConfigurationError, match=rf"about 5e\+07 frames .* MAX_FRAMES={MAX_FRAMES}"
+    ):
+        export_html(res, path, fps=1e9)
+    with pytest.raises(ConfigurationError, match="lower fps, raise speed"):
+        export_html([res, res], path, fps=30, speed=1e-4)
+    assert path.read_bytes() == b"earlier page"
+
+    def full_disk(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError, match="No space left on device"):
+        export_html(res, path)
+    assert path.read_bytes() == b"earlier page"
+    assert _leftovers(tmp_path) == []

@@ -21,13 +21,15 @@ import csv
 import json
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write, atomic_write_text
+from .._validation import finite_array
 from ..control.controllers import (
     PAPER_KP,
     PAPER_KV,
@@ -235,9 +237,7 @@ class Comparison:
         return "\n".join(lines)
 
     def to_json(self, path: str | os.PathLike[str]) -> Path:
-        """Write rows, equal-peak scales, scenarios and verdicts as JSON."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        """Write rows, equal-peak scales, scenarios and verdicts as JSON (atomically)."""
         doc = {
             "rows": [r.as_dict() for r in self.rows],
             "equal_peak_scale": self.equal_peak,
@@ -253,13 +253,12 @@ class Comparison:
                 "Kv": "1/s (PD+G: N m s/rad)",
             },
         }
-        p.write_text(json.dumps(doc, indent=2, default=_json_safe))
-        return p
+        return atomic_write_text(
+            path, json.dumps(doc, indent=2, default=_json_safe), what="JSON file"
+        )
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """One row per (scenario, controller, joint) with every metric."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        """One row per (scenario, controller, joint) with every metric (written atomically)."""
         metric_names = [
             "settling_time",
             "rms_error",
@@ -273,7 +272,8 @@ class Comparison:
             "torque_variation",
             "band",
         ]
-        with p.open("w", newline="") as fh:
+
+        def write(fh: Any) -> None:
             w = csv.writer(fh)
             w.writerow(
                 [
@@ -301,7 +301,8 @@ class Comparison:
                             *r.kv_range,
                         ]
                     )
-        return p
+
+        return atomic_write(path, write, text=True, newline="", what="CSV file")
 
 
 def _fmt_t(x: float) -> str:
@@ -351,8 +352,23 @@ def equal_peak_scale(
     Bisection on log s for max_j peak_j(s) / target_j = 1 (the closed-loop poles scale by s,
     the damping ratio stays the classical one). Returns s and the run at s; if even ``hi``
     stays below the target, returns ``hi`` (and ``lo`` if ``lo`` already exceeds it).
+
+    Raises:
+        ConfigurationError: ``lo``/``hi`` not finite with 0 < lo < hi, ``iterations`` not
+            an integer in [0, 60] (each costs one simulation; 60 halvings reach float
+            precision), or ``target_peak`` not positive and finite.
+
     """
-    target = np.asarray(target_peak, dtype=np.float64)
+    lo, hi = _positive_number("lo", lo), _positive_number("hi", hi)
+    if not lo < hi:
+        raise ConfigurationError(f"need lo < hi for the gain-scale bisection; got lo={lo}, hi={hi}")
+    iterations = _count("iterations", iterations, 0, _MAX_BISECTIONS)
+    target = finite_array("target_peak", target_peak)
+    if target.ndim != 1 or not (target > 0).all():
+        raise ConfigurationError(
+            f"target_peak must be a 1-D array of peak torques > 0 (N m), one per joint; "
+            f"got {target.tolist()}"
+        )
 
     def run(s: float) -> tuple[float, SimulationResult]:
         ctrl = classical_ctc(
@@ -405,15 +421,23 @@ def compare(
         progress: called with a short message before each run (the CLI prints it).
 
     Raises:
-        ConfigurationError: unknown scenario or controller name.
+        ConfigurationError: empty, duplicated or unknown scenario or controller names.
+        KeyboardInterrupt: Ctrl-C; its ``partial`` attribute holds a :class:`Comparison`
+            of the runs finished so far and ``planned`` the number of runs planned.
 
     """
-    scs = [get_scenario(s) for s in scenarios]
+    names = _names(
+        "scenarios", scenarios, (str, Scenario), ["paper"], "the names `puma-fuzzy scenarios` lists"
+    )
+    scs = [get_scenario(s) for s in names]
+    controllers = _names("controllers", controllers, str, ["ctc", "fuzzy"], str(list(CONTROLLERS)))
     for key in controllers:
         if key not in CONTROLLERS:
             raise ConfigurationError(
                 f"unknown controller {key!r}; expected one of {list(CONTROLLERS)}"
             )
+    _no_duplicates("scenarios", [sc.name for sc in scs])
+    _no_duplicates("controllers", list(controllers))
     if model is None:
         from ..model.puma import load_puma
 
@@ -425,21 +449,73 @@ def compare(
     rows: list[ComparisonRow] = []
     results: dict[tuple[str, str], SimulationResult] = {}
     scales: dict[str, float] = {}
-    for sc in scs:
-        plant = sc.plant(model)
-        for key in controllers:
-            if progress:
-                progress(f"{sc.name}: {key}")
-            ctrl = make_controller(key, model, sc, scheduler)
-            res = sc.run(ctrl, plant, quiet=quiet)
-            results[(sc.name, key)] = res
-            rows.append(_row(sc, key, res))
-        if equal_peak and (sc.name, "fuzzy") in results:
-            if progress:
-                progress(f"{sc.name}: ctc_equal_peak (bisection on the gain scale)")
-            target = np.abs(results[(sc.name, "fuzzy")].tau).max(axis=0)
-            s, res = equal_peak_scale(sc, model, plant, target)
-            scales[sc.name] = s
-            results[(sc.name, "ctc_equal_peak")] = res
-            rows.append(_row(sc, "ctc_equal_peak", res))
+    try:
+        for sc in scs:
+            plant = sc.plant(model)
+            for key in controllers:
+                if progress:
+                    progress(f"{sc.name}: {key}")
+                ctrl = make_controller(key, model, sc, scheduler)
+                res = sc.run(ctrl, plant, quiet=quiet)
+                results[(sc.name, key)] = res
+                rows.append(_row(sc, key, res))
+            if equal_peak and (sc.name, "fuzzy") in results:
+                if progress:
+                    progress(f"{sc.name}: ctc_equal_peak (bisection on the gain scale)")
+                target = np.abs(results[(sc.name, "fuzzy")].tau).max(axis=0)
+                s, res = equal_peak_scale(sc, model, plant, target)
+                scales[sc.name] = s
+                results[(sc.name, "ctc_equal_peak")] = res
+                rows.append(_row(sc, "ctc_equal_peak", res))
+    except KeyboardInterrupt as exc:
+        # keep what is done: the caller (e.g. the CLI) can still write the finished runs
+        done = {r.scenario for r in rows}
+        exc.partial = Comparison(  # type: ignore[attr-defined]
+            tuple(rows), results, scales, {s.name: s for s in scs if s.name in done}
+        )
+        per_scenario = len(controllers) + int(equal_peak and "fuzzy" in controllers)
+        exc.planned = len(scs) * per_scenario  # type: ignore[attr-defined]
+        raise
     return Comparison(tuple(rows), results, scales, {s.name: s for s in scs})
+
+
+_MAX_BISECTIONS = 60
+
+
+def _names(what: str, values: Any, kind: Any, example: list[str], choices: str) -> tuple:
+    """Return ``values`` as a non-empty tuple of names (a bare string is refused)."""
+    if isinstance(values, (str, bytes, Scenario)) or not isinstance(values, Iterable):
+        raise ConfigurationError(f"{what} must be a list of names, e.g. {example}; got {values!r}")
+    out = tuple(values)
+    if not out:
+        raise ConfigurationError(f"{what} is empty; give at least one of {choices}")
+    for v in out:
+        if not isinstance(v, kind):
+            raise ConfigurationError(f"{what} must hold names (str); got {v!r} in {values!r}")
+    return out
+
+
+def _no_duplicates(what: str, names: list[str]) -> None:
+    seen = {n for n in names if names.count(n) > 1}
+    if seen:
+        raise ConfigurationError(
+            f"{what} lists {sorted(seen)} more than once; each run is keyed by its name, "
+            f"give each once"
+        )
+
+
+def _positive_number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigurationError(f"{name} must be a real number > 0; got {value!r}")
+    x = float(value)
+    if not (math.isfinite(x) and x > 0):
+        raise ConfigurationError(f"{name} must be finite and > 0; got {value!r}")
+    return x
+
+
+def _count(name: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigurationError(f"{name} must be an integer in [{lo}, {hi}]; got {value!r}")
+    if not lo <= int(value) <= hi:
+        raise ConfigurationError(f"{name} must be in [{lo}, {hi}]; got {value!r}")
+    return int(value)

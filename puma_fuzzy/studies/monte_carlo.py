@@ -13,7 +13,28 @@ from ..results.batch_result import BatchResult
 from ..sim.batch import simulate_batch
 from ..viz.batch_plots import plot_error_envelope, plot_metric_distributions
 
-__all__ = ["MonteCarloResult", "monte_carlo"]
+__all__ = ["MAX_PLANTS", "MonteCarloResult", "monte_carlo"]
+
+MAX_PLANTS = 20_000
+"""Most plants one :func:`monte_carlo` call builds: each perturbed Puma model takes about
+57 kB and 0.16 ms before the batch starts (20 000 plants: about 1.1 GB)."""
+
+_PLANTS_FIX = (
+    f"give a whole number of plants in [1, {MAX_PLANTS}]; for more, run several studies "
+    f"with different seeds and pool their metrics"
+)
+
+
+def _integer(name: str, value: Any, lo: int, hi: int | None, fix: str) -> int:
+    """Return ``value`` as an int in [lo, hi]; fractions, bools and text raise."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        whole = isinstance(value, (float, np.floating)) and float(value).is_integer()
+        hint = f" (use {int(value)})" if whole else ""
+        raise ConfigurationError(f"{name} must be an integer; got {value!r}{hint}: {fix}")
+    if value < lo or (hi is not None and value > hi):
+        bounds = f"in [{lo}, {hi}]" if hi is not None else f">= {lo}"
+        raise ConfigurationError(f"{name} must be {bounds}; got {value!r}: {fix}")
+    return int(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +117,9 @@ def monte_carlo(
 
     Raises:
         ConfigurationError: a distribution that can give negative masses (raised by
-            PlantUncertainty), or bad batch settings.
+            PlantUncertainty), bad batch settings, ``n_plants`` not an integer in
+            [1, :data:`MAX_PLANTS`], ``seed`` not None or an integer >= 0, ``log_every``
+            not an integer >= 0.
 
     """
     from .uncertainty import PlantUncertainty
@@ -106,6 +129,10 @@ def monte_carlo(
             f"uncertainty must be a PlantUncertainty(mass_scale=..., friction_scale=..., ...); "
             f"got {uncertainty!r}"
         )
+    n_plants = _integer("n_plants", n_plants, 1, MAX_PLANTS, _PLANTS_FIX)
+    if seed is not None:
+        seed = _integer("seed", seed, 0, None, "give a whole number >= 0, or None")
+    log_every = _integer("log_every", log_every, 0, None, "0 logs metrics only")
     table = uncertainty.sample(
         n_plants, seed, n_bodies=nominal.model.njoints - 1, n_joints=nominal.nv
     )

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .._files import atomic_write_text
 from .._validation import finite_array
 from ..errors import ConfigurationError, InputError, ViewerError
 from ._meshcat_server import HOST, MeshcatServer, make_live_window, require_meshcat
@@ -266,6 +267,25 @@ def _validate_result(result: Any, nq: int, label: str) -> tuple[np.ndarray, np.n
     if t.size > 1 and not (np.diff(t) > 0).all():
         raise InputError(f"{label}.t must be strictly increasing (s)")
     return t, q, q_d
+
+
+MAX_FRAMES = 20_000
+"""Most animation frames one :meth:`Viewer.animate` / :func:`export_html` call records,
+summed over the results shown (each frame of a Puma costs about 15 kB of memory while
+recording, about 2.3 kB of HTML and about 0.7 ms; 20 000 frames are 11 min at 30 fps)."""
+
+
+def _check_frame_budget(times: list[np.ndarray], fps: float, speed: float) -> None:
+    """Raise ConfigurationError before recording if the frames would exceed MAX_FRAMES."""
+    frames = sum((float(t[-1] - t[0]) / speed) * fps + 2.0 for t in times)
+    if not frames <= MAX_FRAMES:
+        span = max(float(t[-1] - t[0]) for t in times)
+        raise ConfigurationError(
+            f"the animation would record about {frames:.3g} frames ({len(times)} result(s) of "
+            f"up to {span:.3g} s at fps={fps:g}, speed={speed:g}; about 15 kB each); the limit "
+            f"is MAX_FRAMES={MAX_FRAMES}: lower fps, raise speed, or animate a shorter part "
+            f"(result.head(k))"
+        )
 
 
 def playback_indices(t: np.ndarray, fps: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
@@ -544,6 +564,7 @@ class Viewer:
         checked = [
             _validate_result(r, model.nq, lab) for r, lab in zip(results, labels, strict=True)
         ]
+        _check_frame_budget([t for t, _, _ in checked], fps, speed)
 
         # End-effector paths (m) from Pinocchio forward kinematics, decimated for drawing.
         paths = []
@@ -669,8 +690,8 @@ class Viewer:
             raise ConfigurationError(
                 f"directory {str(out.parent)!r} does not exist; create it or choose another path"
             )
-        out.write_text(self.static_html(), encoding="utf-8")
-        return out
+        # atomic: a failed write (full disk) leaves an earlier file at ``path`` unchanged
+        return atomic_write_text(out, self.static_html(), what="HTML file")
 
     def render_static(self, height: int = 480) -> Any:
         """Return an IPython HTML iframe embedding the scene itself (offline, no server)."""
@@ -730,6 +751,9 @@ def export_html(results: Any, path: str | os.PathLike, robot: Any = None, **opti
     """Write a standalone animated HTML file of ``results`` (no server; opens from file://).
 
     ``options`` are those of :meth:`Viewer.animate` (labels, speed, fps, ghost, traces, ...).
+    At most :data:`MAX_FRAMES` frames (duration / speed x fps, summed over the results) are
+    recorded; more raise ConfigurationError before anything is allocated. The file is
+    written atomically.
     """
     viewer = Viewer(live=False)
     viewer.animate(results, robot, **options)
