@@ -244,6 +244,36 @@ def main():
     )
     u_np = np_batch()
     print(f"  check: max |exact - numpy 201-grid| = {np.abs(fis.evaluate(X) - u_np).max():.2e}")
+    construction()
+
+
+def construction(sizes=(5, 10, 20, 40, 100)):
+    """Time to build one-input systems (the table is bounded by fuzzy/table.py's budgets)."""
+    from puma_fuzzy.fuzzy import FuzzySystem, FuzzyVariable, Rule, Trapezoidal
+    from puma_fuzzy.fuzzy import triangular_partition as partition
+
+    def irregular(rng, m):
+        sets = {"L": Trapezoidal(-2, -2, -0.9, -0.3), "R": Trapezoidal(0.3, 0.9, 2, 2)}
+        while len(sets) < m:
+            p = np.sort(rng.uniform(-1, 1, 4))
+            if np.min(np.diff(p)) > 0.01:
+                sets[f"s{len(sets)}"] = Trapezoidal(*p)
+        return sets
+
+    print("\n3. Construction of one-input systems (median of 3 builds)")
+    for n in sizes:
+        names = [f"s{i}" for i in range(n)]
+        rng = np.random.default_rng(n)
+        cases = {
+            "partition": (partition(names), partition(names)),
+            "irregular": (irregular(rng, n), irregular(rng, n)),
+        }
+        for label, (xs, us) in cases.items():
+            x, u = FuzzyVariable("x", (-1, 1), xs), FuzzyVariable("u", (-1, 1), us)
+            rules = [Rule({"x": s}, u.set_names[i % n]) for i, s in enumerate(x.set_names)]
+            t = median_time(lambda x=x, u=u, rules=rules: FuzzySystem([x], u, rules), 1, 3)
+            fis = FuzzySystem([x], u, rules)
+            print(f"  {n:4d} sets {label:10s} {t * 1e3:8.1f} ms  {fis.tabulation[:70]}")
 
 
 if __name__ == "__main__":

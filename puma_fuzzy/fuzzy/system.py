@@ -183,7 +183,14 @@ class FuzzySystem:
         tabulate: for a one-input system with the exact centroid and piecewise-linear
             sets, precompute u(x) as exact piecewise rational S(x)/A(x) (see
             ``table.py``; ~10x faster, same values to ~1e-13). False keeps the general
-            kernel. Ignored (general kernel) when not applicable; see :attr:`tabulated`.
+            kernel. Ignored (general kernel) when not applicable, or when the table would
+            cost too much to build (many irregular sets; bounded by ``table.MAX_CANDIDATES``,
+            ``MAX_PIECES``, ``MAX_WORK``); see :attr:`tabulated` and :attr:`tabulation`.
+
+    Attributes:
+        tabulation: one sentence saying which kernel :meth:`evaluate` uses and why, e.g.
+            ``"table of 8 pieces"`` or ``"general exact kernel: 31204 pieces ... exceed
+            MAX_PIECES ..."``.
 
     Raises:
         FuzzyError: unknown names in rules, an input variable whose sets leave part of
@@ -252,11 +259,16 @@ class FuzzySystem:
                 )
         self._F, self._I = self._compile()
         self._I_general = self._I  # the general kernel's arrays (the oracle of the table)
-        tab = (
-            _table.build_table(self, self._F, self._I)
-            if (tabulate and _table.eligible(self))
-            else None
-        )
+        tab = None
+        if not tabulate:
+            self.tabulation = "general exact kernel: tabulate=False"
+        elif not _table.eligible(self):
+            self.tabulation = (
+                "general kernel: a table needs one input, the exact centroid and "
+                "piecewise-linear sets"
+            )
+        else:
+            tab, self.tabulation = _table.build(self, self._F, self._I)
         if tab is not None:
             self._F, self._I = _table.attach(self._F, self._I, tab)
         self._frozen = True
@@ -342,10 +354,9 @@ class FuzzySystem:
             for j, (mf, p) in enumerate(zip(v.sets.values(), pl, strict=True)):
                 if p is None:
                     continue
-                for i in range(niv):
-                    y0, y1 = _line(p[0], p[1], bounds[i], bounds[i + 1])
-                    ya[i, j] = y0
-                    sl[i, j] = (y1 - y0) / (bounds[i + 1] - bounds[i])
+                y0, y1 = _lines(p[0], p[1], bounds)
+                ya[:, j] = y0
+                sl[:, j] = (y1 - y0) / (bounds[1:] - bounds[:-1])
                 pv[:, j] = mf(bounds)
             nivs.append(niv)
             bnds.append(bounds)
@@ -648,10 +659,13 @@ def _crossings(ya, yb, actoff, act):
     return out
 
 
-def _line(xs, ys, a, b):
-    """End values (right limit at a, left limit at b) of a polyline with no vertex in (a, b)."""
-    m = 0.5 * (a + b)
-    j = int(np.searchsorted(xs, m, side="right"))  # xs[j-1] <= m < xs[j]
+def _lines(xs, ys, bounds):
+    """End values (right limit at a, left limit at b) of a polyline on every interval [a, b].
+
+    ``bounds`` holds every vertex of the polyline, so none lies inside an interval.
+    """
+    a, b = bounds[:-1], bounds[1:]
+    j = np.searchsorted(xs, 0.5 * (a + b), side="right")
     x0, x1, y0, y1 = xs[j - 1], xs[j], ys[j - 1], ys[j]
     slope = (y1 - y0) / (x1 - x0)
     return y0 + slope * (a - x0), y0 + slope * (b - x0)
@@ -664,21 +678,15 @@ def _elementary_intervals(mfs, lo, hi):
     lists (sets not identically zero on each interval) as offsets + indices.
     """
     polys = [mf.restricted(lo, hi) for mf in mfs]
-    base = np.unique(np.concatenate([p[0] for p in polys]))
-    values = _line
-
-    bounds = base
+    bounds = np.unique(np.concatenate([p[0] for p in polys]))
     n_iv = len(bounds) - 1
     ya = np.zeros((n_iv, len(mfs)))
     yb = np.zeros((n_iv, len(mfs)))
-    actoff = [0]
-    act: list[int] = []
-    for i in range(n_iv):
-        for k, (xs, ys) in enumerate(polys):
-            ya[i, k], yb[i, k] = values(xs, ys, bounds[i], bounds[i + 1])
-            ya[i, k] = min(max(ya[i, k], 0.0), 1.0)
-            yb[i, k] = min(max(yb[i, k], 0.0), 1.0)
-            if ya[i, k] > 0 or yb[i, k] > 0:
-                act.append(k)
-        actoff.append(len(act))
-    return bounds, ya, yb, np.array(actoff), np.array(act if act else [0])
+    for k, (xs, ys) in enumerate(polys):
+        y0, y1 = _lines(xs, ys, bounds)
+        ya[:, k] = np.minimum(np.maximum(y0, 0.0), 1.0)
+        yb[:, k] = np.minimum(np.maximum(y1, 0.0), 1.0)
+    live = (ya > 0) | (yb > 0)
+    actoff = np.concatenate([[0], np.cumsum(live.sum(axis=1))])
+    act = np.nonzero(live)[1]  # row-major: per interval, set indices ascending
+    return bounds, ya, yb, actoff, (act if act.size else np.array([0]))

@@ -22,6 +22,15 @@ aggregate vanishes at a piece end (no rule fires there), the factor (1 + t) or (
 is divided out of A and S so that u = S/A keeps full precision next to the empty point.
 At piece boundaries the exact point values of the kernel are stored (vertical edges of
 input sets make u jump there).
+
+Cost bound: the number of candidate points grows with (live rules per input interval) x
+(levels), and the levels with the output sets' vertices and crossings, so a system of many
+irregular sets can have 10^5 pieces (minutes of fitting). :func:`build` therefore counts the
+candidates first (:func:`candidate_count`, cheap) and the pieces next, and estimates the
+kernel work of the fit (pieces x samples x output intervals); beyond :data:`MAX_CANDIDATES`,
+:data:`MAX_PIECES` or :data:`MAX_WORK` it gives up before spending the time and the system
+keeps the general exact kernel (same values; ``FuzzySystem.tabulated`` is False and
+``FuzzySystem.tabulation`` says why). Construction stays below about 0.5 s either way.
 """
 
 # F and I are a system's compiled float and int arrays (see _kernels.py).
@@ -39,8 +48,13 @@ from . import _kernels as K
 TOL = 1e-13
 #: bisection depth cap for pieces that fail the check (width >= span / 2^MAX_DEPTH)
 MAX_DEPTH = 40
+#: more candidate x-points than this (counted before they are solved for): general kernel
+MAX_CANDIDATES = 2_000_000
 #: more pieces than this: give up and keep the general kernel
 MAX_PIECES = 20000
+#: more kernel work than this (sampled points x output intervals, about 0.1 us each on the
+#: test machine, bisection rounds included): give up and keep the general kernel
+MAX_WORK = 4_000_000
 
 _NODES = np.cos(np.pi * (np.arange(8) + 0.5) / 8)  # Chebyshev nodes in (-1, 1)
 _CHECK = np.array([-1 + 1e-7, -0.8, -0.45, 0.1, 0.37, 0.7, 1 - 1e-7])
@@ -80,13 +94,13 @@ def _levels(F, I):
     ya = np.array(F[I[K.F_YA] : I[K.F_YA] + n_iv * Kn]).reshape(n_iv, Kn)
     yb = np.array(F[I[K.F_YB] : I[K.F_YB] + n_iv * Kn]).reshape(n_iv, Kn)
     vals = [ya.ravel(), yb.ravel(), np.array([0.0, 1.0])]
-    for k1 in range(Kn):
-        for k2 in range(k1 + 1, Kn):
-            da = ya[:, k1] - ya[:, k2]
-            db = yb[:, k1] - yb[:, k2]
-            cross = da * db < 0
-            s = da[cross] / (da[cross] - db[cross])
-            vals.append(ya[cross, k1] + (yb[cross, k1] - ya[cross, k1]) * s)
+    k1, k2 = np.triu_indices(Kn, 1)
+    da = ya[:, k1] - ya[:, k2]  # (n_iv, pairs): where two output sets cross on an interval
+    db = yb[:, k1] - yb[:, k2]
+    cross = da * db < 0
+    s = da[cross] / (da[cross] - db[cross])
+    y0 = ya[:, k1][cross]
+    vals.append(y0 + (yb[:, k1][cross] - y0) * s)
     lv = np.unique(np.concatenate(vals))
     return lv[(lv >= 0.0) & (lv <= 1.0)]
 
@@ -101,6 +115,34 @@ def _rule_lines(system, ya, sl):
     return cols, cons, wts
 
 
+def _live_lines(i, bounds, ya, sl, cols, wts):
+    """Strength lines w_r = c + d (x - a) on input interval i of the rules not zero there.
+
+    A rule identically zero on the interval adds no event: where another strength meets
+    it, that strength crosses the level 0, which is a candidate already.
+    """
+    a, b = bounds[i], bounds[i + 1]
+    c = wts * np.minimum(ya[i, cols], 1.0)  # w_r(a+)
+    d = wts * sl[i, cols]  # dw_r/dx
+    live = (c > 0) | (c + d * (b - a) > 0)
+    return c[live], d[live]
+
+
+def candidate_count(system, F, I) -> int:
+    """Count the candidate x-points :func:`critical_points` would solve for (no solving).
+
+    Per input interval: (live rules with a slope) x (levels) + (live rules)^2 / 2.
+    """
+    bounds, ya, sl = _input_lines(F, I)
+    cols, _, wts = _rule_lines(system, ya, sl)
+    n_levels = len(_levels(F, I))
+    total = len(bounds)
+    for i in range(len(bounds) - 1):
+        c, d = _live_lines(i, bounds, ya, sl, cols, wts)
+        total += int(np.count_nonzero(d)) * n_levels + len(c) * (len(c) - 1) // 2
+    return total
+
+
 def critical_points(system, F, I) -> np.ndarray:
     """Sorted x-critical points of ``system`` (universe ends and input vertices included)."""
     bounds, ya, sl = _input_lines(F, I)
@@ -110,32 +152,30 @@ def critical_points(system, F, I) -> np.ndarray:
     pts = [bounds]
     for i in range(len(bounds) - 1):
         a, b = bounds[i], bounds[i + 1]
-        c = wts * np.minimum(ya[i, cols], 1.0)  # w_r(a+)
-        d = wts * sl[i, cols]  # dw_r/dx
+        c, d = _live_lines(i, bounds, ya, sl, cols, wts)
         cand = []
         # w_r = level
         nz = d != 0
         cand.append((a + (levels[None, :] - c[nz, None]) / d[nz, None]).ravel())
-        # w_r = w_q
-        dd = d[:, None] - d[None, :]
-        dc = c[None, :] - c[:, None]
+        # w_r = w_q (each pair once)
+        r1, r2 = np.triu_indices(len(c), 1)
+        dd = d[r1] - d[r2]
         ok = dd != 0
-        cand.append((a + dc[ok] / dd[ok]).ravel())
+        cand.append(a + (c[r2][ok] - c[r1][ok]) / dd[ok])
         x = np.concatenate(cand)
         pts.append(x[(x > a) & (x < b)])
     x = np.unique(np.concatenate(pts))
-    # merge rounding duplicates (the same event computed two ways), keep the vertices
+    # merge rounding duplicates (the same event computed two ways): points closer than tol
+    # form a group, represented by its first input vertex if it has one, else its first point
     tol = 1e-12 * (hi - lo)
-    keep = [x[0]]
-    vert = set(bounds.tolist())
-    for v in x[1:]:
-        if v - keep[-1] > tol:
-            keep.append(v)
-        elif v in vert and keep[-1] not in vert:
-            keep[-1] = v
-    if keep[-1] != hi:
-        keep[-1] = hi
-    return np.array(keep)
+    start = np.concatenate([[True], np.diff(x) > tol])
+    gid = np.cumsum(start) - 1
+    keep = x[start].copy()
+    vx = np.flatnonzero(np.isin(x, bounds))
+    groups, first = np.unique(gid[vx], return_index=True)
+    keep[groups] = x[vx[first]]
+    keep[0], keep[-1] = lo, hi
+    return keep
 
 
 def _strengths_at(system, F, I, x, side):
@@ -222,17 +262,40 @@ def _fit_pieces(system, F, I, xa, xb, span):
 def build_table(system, F, I) -> np.ndarray | None:
     """Table of the exact u(x) of a one-input system, laid out as ``_kernels`` reads it.
 
-    Returns None when some piece does not fit (then the general kernel stays in use).
+    Returns None when it cannot be built within the budget (then the general kernel stays in
+    use); :func:`build` also says why.
     """
+    return build(system, F, I)[0]
+
+
+def build(system, F, I) -> tuple[np.ndarray | None, str]:
+    """Return (table or None, a sentence saying what was done and why)."""
     lo, hi = system.output.universe
     span = hi - lo
     x_lo, x_hi = system.inputs[0].universe
+    fallback = "general exact kernel: "
+    n_cand = candidate_count(system, F, I)
+    if n_cand > MAX_CANDIDATES:
+        return None, (
+            f"{fallback}{n_cand} candidate breakpoints exceed MAX_CANDIDATES = "
+            f"{MAX_CANDIDATES} (puma_fuzzy.fuzzy.table); too many irregular sets to tabulate"
+        )
     pts = critical_points(system, F, I)
+    n_iv = max(int(I[K.N_IV]), 1)
+    per_piece = (len(_SAMPLES) + 2) * n_iv
+    if len(pts) - 1 > MAX_PIECES or (len(pts) - 1) * per_piece > MAX_WORK:
+        return None, (
+            f"{fallback}{len(pts) - 1} pieces (fit work {(len(pts) - 1) * per_piece:.3g}) "
+            f"exceed MAX_PIECES = {MAX_PIECES} or MAX_WORK = {MAX_WORK:g} "
+            "(puma_fuzzy.fuzzy.table)"
+        )
     pending = [(pts[i], pts[i + 1], 0) for i in range(len(pts) - 1)]
     done: list[tuple[float, float, np.ndarray]] = []
+    work = 0
     while pending:
         xa = np.array([p[0] for p in pending])
         xb = np.array([p[1] for p in pending])
+        work += len(pending) * per_piece
         coef, ok = _fit_pieces(system, F, I, xa, xb, span)
         nxt = []
         for (a, b, depth), c, good in zip(pending, coef, ok, strict=True):
@@ -241,10 +304,13 @@ def build_table(system, F, I) -> np.ndarray | None:
                 continue
             m = 0.5 * (a + b)
             if depth >= MAX_DEPTH or not (a < m < b):
-                return None
+                return None, f"{fallback}a piece near x = {a:.6g} does not fit to TOL = {TOL:g}"
             nxt += [(a, m, depth + 1), (m, b, depth + 1)]
-        if len(done) + len(nxt) > MAX_PIECES:
-            return None
+        if len(done) + len(nxt) > MAX_PIECES or work + len(nxt) * per_piece > MAX_WORK:
+            return None, (
+                f"{fallback}bisecting pieces that do not fit would exceed MAX_PIECES = "
+                f"{MAX_PIECES} or MAX_WORK = {MAX_WORK:g} (puma_fuzzy.fuzzy.table)"
+            )
         pending = nxt
     done.sort(key=lambda p: p[0])
     xs = np.array([p[0] for p in done] + [done[-1][1]])
@@ -252,7 +318,7 @@ def build_table(system, F, I) -> np.ndarray | None:
         raise RuntimeError("tabulation does not span the input universe")
     Apt, Spt = _point_values(F, I, xs)
     coef = np.stack([p[2] for p in done])
-    return np.concatenate([xs, Apt, Spt, coef.ravel()])
+    return np.concatenate([xs, Apt, Spt, coef.ravel()]), f"table of {len(done)} pieces"
 
 
 def attach(F, I, table):
