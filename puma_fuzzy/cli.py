@@ -228,19 +228,46 @@ def _write_interrupted(exc: KeyboardInterrupt, out: Path, save_results: bool) ->
     runs = ", ".join(f"{r.scenario}/{r.controller}" for r in partial.rows)
     print(
         f"interrupted: {len(partial.rows)} of {planned} runs had finished ({runs}); wrote "
-        f"their metrics to {', '.join(str(p) for p in written)} (no figures)",
+        f"{', '.join(str(p) for p in written)} (no figures)",
         file=sys.stderr,
     )
     return EXIT_INTERRUPTED
 
 
-def _cmd_compare(args: argparse.Namespace) -> int:
+def _write_figures(cmp: Any, scs: list[Any], model: Any, out: Path, written: list[Path]) -> None:
+    """Write the PNG figures of ``compare`` (appending each path to ``written`` once done)."""
     import matplotlib.pyplot as plt
 
+    from .viz.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
+
+    for sc in scs:
+        runs = {
+            r.label: cmp.results[(sc.name, r.controller)] for r in cmp.rows if r.scenario == sc.name
+        }
+        fig3 = {k: v for k, v in runs.items() if any(s in k for s in ("Kp=300", "Fuzzy"))} or runs
+        figs = {
+            f"figure3_{sc.name}.png": plot_figure3(fig3, band=sc.band),
+            f"figure3_all_{sc.name}.png": plot_figure3(runs, band=sc.band),
+            # PD+G gains are in N m/rad, not 1/s^2: left out of the CTC gain plot
+            f"gains_{sc.name}.png": plot_gains(
+                {
+                    r.label: cmp.results[(sc.name, r.controller)]
+                    for r in cmp.rows
+                    if r.scenario == sc.name and r.controller != "pd_g"
+                },
+            ),
+            f"torques_{sc.name}.png": plot_torques(runs, tau_max=model.tau_max),
+            f"settling_{sc.name}.png": plot_settling(cmp, sc.name),
+        }
+        for fname, fig in figs.items():
+            written.append(_save_figure(fig, out / fname, 100))
+            plt.close(fig)  # pyplot-managed figures: free them once written
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
     from .model.puma import load_puma
     from .sim.scenarios import scenario_names
     from .studies.compare import compare
-    from .viz.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
 
     names = args.scenario or ["paper"]
     if "all" in names:
@@ -267,37 +294,21 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt as exc:
         return _write_interrupted(exc, out, args.save_results)
-    written = [cmp.to_json(out / "metrics.json"), cmp.to_csv(out / "metrics.csv")]
-    if args.plots:
-        for sc in scs:
-            runs = {
-                r.label: cmp.results[(sc.name, r.controller)]
-                for r in cmp.rows
-                if r.scenario == sc.name
-            }
-            fig3 = {
-                k: v for k, v in runs.items() if any(s in k for s in ("Kp=300", "Fuzzy"))
-            } or runs
-            figs = {
-                f"figure3_{sc.name}.png": plot_figure3(fig3, band=sc.band),
-                f"figure3_all_{sc.name}.png": plot_figure3(runs, band=sc.band),
-                # PD+G gains are in N m/rad, not 1/s^2: left out of the CTC gain plot
-                f"gains_{sc.name}.png": plot_gains(
-                    {
-                        r.label: cmp.results[(sc.name, r.controller)]
-                        for r in cmp.rows
-                        if r.scenario == sc.name and r.controller != "pd_g"
-                    },
-                ),
-                f"torques_{sc.name}.png": plot_torques(runs, tau_max=model.tau_max),
-                f"settling_{sc.name}.png": plot_settling(cmp, sc.name),
-            }
-            for fname, fig in figs.items():
-                written.append(_save_figure(fig, out / fname, 100))
-                plt.close(fig)  # pyplot-managed figures: free them once written
-    if args.save_results:
-        for (sname, key), res in cmp.results.items():
-            written.append(res.save(out / f"result_{sname}_{key}.npz"))
+    written: list[Path] = []
+    try:
+        written += [cmp.to_json(out / "metrics.json"), cmp.to_csv(out / "metrics.csv")]
+        if args.save_results:
+            for (sname, key), res in cmp.results.items():
+                written.append(res.save(out / f"result_{sname}_{key}.npz"))
+        if args.plots:
+            _write_figures(cmp, scs, model, out, written)
+    except KeyboardInterrupt:
+        print(
+            f"interrupted while writing files (every run had finished); complete: "
+            f"{', '.join(p.name for p in written) or 'none'}; run again for the rest",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     print(cmp.table())
     print()
     for line in cmp.verdicts():
@@ -365,7 +376,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}; files written before are unchanged", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

@@ -164,3 +164,22 @@ def test_ctrl_c_before_any_run_finished_writes_nothing(files, capsys, monkeypatc
     assert cli.main(["compare", "--out", str(out), "--controllers", "ctc", *FAST]) == 130
     assert "interrupted: no run had finished; nothing written" in capsys.readouterr().err
     assert not (out / "metrics.json").exists()
+
+
+def test_ctrl_c_while_writing_figures_keeps_metrics_and_results(files, capsys, monkeypatch):
+    real_save = cli._save_figure
+
+    def save_once_then_interrupt(fig, path, dpi):
+        if any(p.suffix == ".png" for p in path.parent.iterdir()):
+            raise KeyboardInterrupt
+        return real_save(fig, path, dpi)
+
+    monkeypatch.setattr(cli, "_save_figure", save_once_then_interrupt)
+    out = files / "cmp"
+    argv = ["compare", "--out", str(out), "--controllers", "ctc", "--no-equal-peak"]
+    assert cli.main([*argv, "--save-results", "--t-final", "0.1", "-q"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted while writing files (every run had finished)" in err
+    assert "metrics.json, metrics.csv, result_paper_ctc.npz, figure3_paper.png" in err
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["figure3_paper.png", "metrics.csv", "metrics.json", "result_paper_ctc.npz"]
