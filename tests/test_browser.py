@@ -247,3 +247,66 @@ def test_live_viewer_draws_animates_and_closes(page, puma):
         )
         == "closed"
     )
+
+
+def overlay_text(page) -> dict:
+    return page.evaluate(
+        """() => ({
+            title: document.getElementById("pf-title").textContent,
+            legend: [...document.querySelectorAll("#pf-legend li")].map(li => li.textContent),
+            time: document.getElementById("pf-time").textContent,
+            tags: [...document.querySelectorAll(".pf-tag")]
+                .filter(d => d.style.display !== "none").map(d => d.textContent),
+        })"""
+    )
+
+
+def test_exported_page_explains_itself(page, puma, tmp_path):
+    """Title, legend, arm names and a time readout that advances while the clip plays."""
+    ctc, flc = motion(puma.nq, seed=7, t_final=4.0), motion(puma.nq, seed=8, t_final=4.0)
+    out = V.export_html(
+        [ctc, flc], tmp_path / "explained.html", puma, labels=["CTC", "Fuzzy CTC"], speed=1.0
+    )
+    page.goto(out.as_uri())
+    wait_for_scene(page, 4 * len(puma.visual_model.geometryObjects))
+    page.wait_for_function("() => document.querySelectorAll('.pf-tag').length === 2")
+    first = overlay_text(page)
+    page.wait_for_timeout(700)
+    second = overlay_text(page)
+    page.screenshot(path=str(ARTIFACTS / "explained.png"))
+    assert "CTC vs Fuzzy CTC" in first["title"]
+    legend = " | ".join(first["legend"])
+    for words in (
+        "arms: the simulated motion q(t)",
+        "ghost: the desired motion q_d(t)",
+        "actual q(t)",
+        "desired q_d(t)",
+        "floor grid",
+    ):
+        assert words in legend
+    assert sorted(second["tags"]) == ["CTC", "Fuzzy CTC"]
+    assert first["time"].startswith("t = ") and "playing" in first["time"]
+    assert first["time"] != second["time"], "the time readout does not advance while playing"
+    t1, t2 = (float(x["time"].split()[2]) for x in (first, second))
+    assert 0.3 < t2 - t1 < 3.0
+    # Scrubbing while paused moves the readout too.
+    frame_at(page, 2.5, "explained-t2.5")
+    assert overlay_text(page)["time"].startswith("t = 2.50 s of 4.00 s (paused")
+
+
+def test_live_page_has_the_overlay(page, puma):
+    server = MeshcatServer()
+    try:
+        viewer = V.Viewer(server=server, timeout=10.0)
+        viewer.animate(motion(puma.nq, seed=9), puma, title="live CTC run")
+        page.goto(viewer.url)
+        wait_for_scene(page, 2 * len(puma.visual_model.geometryObjects))
+        page.wait_for_function(
+            "() => document.getElementById('pf-title').textContent === 'live CTC run'"
+        )
+        page.wait_for_function(
+            "() => document.getElementById('pf-time').textContent.startsWith('t = ')"
+        )
+        assert len(overlay_text(page)["legend"]) == 5
+    finally:
+        server.stop()

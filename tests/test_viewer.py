@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 
 import puma_fuzzy
-from puma_fuzzy.viz import viewer as V
 from puma_fuzzy.errors import (
     ConfigurationError,
     InputError,
     MissingDependencyError,
     ViewerError,
 )
+from puma_fuzzy.viz import viewer as V
 from puma_fuzzy.viz._meshcat_server import MeshcatServer
 
 REPO = Path(__file__).resolve().parent.parent
@@ -515,3 +515,75 @@ def test_cli_animate_writes_the_standalone_page(puma, tmp_path, capsys):
     assert blobs.count('"') == 2 * len(expected.recorded_commands())
     assert main(["animate", str(saved), "--html", str(tmp_path / "run.png")]) == 2
     assert "must end in .html" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------- page overlay, floor
+
+
+def _overlay(commands) -> dict:
+    from puma_fuzzy.viz._page import OVERLAY_PROPERTY
+
+    sent = [
+        c for c in commands if c["type"] == "set_property" and c["property"] == OVERLAY_PROPERTY
+    ]
+    assert sent and sent[-1]["path"] == "/meshcat"
+    return json.loads(sent[-1]["value"])
+
+
+def test_overlay_names_the_arms_and_the_time_settings(puma):
+    a = fake_result(puma.nq, seed=1, label="CTC")
+    b = fake_result(puma.nq, seed=2, label="Fuzzy CTC")
+    a.meta["scenario"] = b.meta["scenario"] = "paper"
+    viewer = V.Viewer(live=False).animate([a, b], puma, speed=0.5)
+    info = _overlay(viewer.recorded_commands())
+    assert info["title"] == "puma600: CTC vs Fuzzy CTC, scenario 'paper'"
+    assert [g["name"] for g in info["groups"]] == ["CTC", "Fuzzy CTC"]
+    assert info["t0"] == 0.0 and info["t_end"] == 2.0 and info["speed"] == 0.5
+    labels = [item["label"] for item in info["legend"]]
+    assert labels[0].startswith("arms:") and labels[1].startswith("ghost:")
+    html = viewer.static_html()
+    assert "<title>puma600: CTC vs Fuzzy CTC, scenario &#x27;paper&#x27;</title>" in html
+    assert 'id="pf-legend"' in html and 'id="pf-time"' in html
+    single = V.Viewer(live=False).animate(a, puma, ghost=False, traces=False, title="mine")
+    info = _overlay(single.recorded_commands())
+    assert info["title"] == "mine" and [g["name"] for g in info["groups"]] == ["CTC"]
+    assert len(info["legend"]) == 2  # arm and floor: no ghost, no traces
+
+
+def test_ghost_and_traces_do_not_share_the_links_colours(puma):
+    links = {tuple(np.round(g.meshColor[:3], 2)) for g in puma.visual_model.geometryObjects}
+    for rgb in (V.GHOST_RGBA[:3], V.TRACE_ACTUAL_RGB, V.TRACE_DESIRED_RGB):
+        for link in links:
+            assert np.abs(np.asarray(rgb) - np.asarray(link)).max() > 0.25, (rgb, link)
+
+
+def test_floor_grid_lies_under_the_base_and_meshcat_grid_is_hidden(puma):
+    viewer = V.Viewer(live=False).animate(fake_result(puma.nq), puma)
+    cmds = viewer.recorded_commands()
+    hidden = [c for c in cmds if c["path"] == "/Grid" and c["type"] == "set_property"]
+    assert hidden and hidden[-1]["property"] == "visible" and hidden[-1]["value"] is False
+    (floor,) = [c for c in cmds if c["type"] == "set_object" and c["path"] == "/meshcat/_floor"]
+    geometry = floor["object"]["geometries"][0]
+    xyz = np.frombuffer(geometry["data"]["attributes"]["position"]["array"].data, np.float32)
+    z = xyz.reshape(-1, 3)[:, 2]
+    np.testing.assert_allclose(z, 0.0, atol=1e-6)  # the Puma's floor plate bottom is z = 0
+    # The ghost's base (fixed to the world) is hidden: it would tint the real one.
+    ghost_base = [
+        c
+        for c in cmds
+        if c["type"] == "set_property"
+        and c["path"].startswith("/meshcat/robot/ghost/visuals/base_link")
+    ]
+    assert ghost_base and all(c["value"] is False for c in ghost_base)
+
+
+def test_camera_frames_the_scene_in_meshcat_coordinates(puma):
+    viewer = V.Viewer(live=False).animate(fake_result(puma.nq), puma)
+    cmds = viewer.recorded_commands()
+    info = _overlay(cmds)
+    target, position = np.array(info["camera"]["target"]), np.array(info["camera"]["position"])
+    assert 0.2 < target[2] < 1.0  # the middle of the arm, above the floor
+    assert position[2] > target[2] and np.linalg.norm(position - target) > 1.0
+    (cam,) = [c for c in cmds if c["path"] == "/Cameras/default/rotated/<object>"]
+    # three.js is y-up: world (x, y, z) is sent as (x, z, -y)
+    np.testing.assert_allclose(cam["value"], [position[0], position[2], -position[1]])

@@ -66,7 +66,23 @@ def require_meshcat() -> Any:
 
 def _make_bridge_class() -> type:
     """Build the bridge subclass lazily (meshcat imports tornado and zmq)."""
-    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    import tornado.web
+    from meshcat.servers.zmqserver import (
+        VIEWER_ROOT,
+        StaticFileHandlerNoCache,
+        WebSocketHandler,
+        ZMQWebSocketBridge,
+    )
+
+    from ._page import live_page
+
+    class PageHandler(tornado.web.RequestHandler):
+        """The viewer page with the toolkit's title, legend and time readout."""
+
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store")
+            self.write(live_page())
 
     class LoopbackBridge(ZMQWebSocketBridge):
         """meshcat's ZMQ/WebSocket bridge with deadlines on the browser-dependent commands.
@@ -84,6 +100,20 @@ def _make_bridge_class() -> type:
             self._pending_image = False
             self._image_timer: Any = None
             super().__init__(*args, **kwargs)
+
+        def make_app(self) -> Any:
+            """Build meshcat's app, with ``/static/`` serving the toolkit's page."""
+            return tornado.web.Application(
+                [
+                    (r"/static/(?:index\.html)?", PageHandler),
+                    (
+                        r"/static/(.*)",
+                        StaticFileHandlerNoCache,
+                        {"path": VIEWER_ROOT, "default_filename": "index.html"},
+                    ),
+                    (r"/", WebSocketHandler, {"bridge": self}),
+                ]
+            )
 
         def _reply(self, data: bytes) -> None:
             # Through the stream, not the raw socket: a raw send from a timer callback

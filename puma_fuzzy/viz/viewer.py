@@ -35,6 +35,7 @@ import numpy as np
 from .._files import atomic_write_text
 from .._validation import finite_array
 from ..errors import ConfigurationError, InputError, ViewerError
+from . import _page
 from ._meshcat_server import HOST, MeshcatServer, make_live_window, require_meshcat
 
 __all__ = [
@@ -50,12 +51,15 @@ __all__ = [
     "stop_server",
 ]
 
-GHOST_RGBA = (0.35, 0.65, 1.0, 0.35)
-"""Colour and opacity of the desired ("ghost") arm."""
-TRACE_ACTUAL_RGB = (0.90, 0.33, 0.05)
-"""Colour of the actual end-effector path (orange)."""
-TRACE_DESIRED_RGB = (0.10, 0.70, 0.20)
-"""Colour of the desired end-effector path (green)."""
+GHOST_RGBA = (0.20, 0.85, 0.35, 0.30)
+"""Colour and opacity of the desired ("ghost") arm: translucent green (no link of the
+Puma or of example-robot-data's arms is green)."""
+TRACE_ACTUAL_RGB = (0.85, 0.10, 0.75)
+"""Colour of the actual end-effector path (magenta)."""
+TRACE_DESIRED_RGB = (0.05, 0.55, 0.15)
+"""Colour of the desired end-effector path (dark green, the ghost's hue)."""
+FLOOR_RGB = (0.45, 0.45, 0.50)
+"""Colour of the floor grid drawn under the robots' base."""
 
 _MAX_TRACE_POINTS = 2000
 
@@ -110,6 +114,7 @@ class _RecordingWindow:
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
+        self.page_title = "puma_fuzzy"
 
     def send(self, command: Any) -> None:
         import umsgpack
@@ -148,7 +153,7 @@ class _RecordingWindow:
             for blob in (node.object, *node.properties, node.transform, node.animation):
                 if blob is not None:
                     blobs.append(blob)
-        return _standalone_html(blobs)
+        return _standalone_html(blobs, self.page_title)
 
     def commands(self) -> list[dict]:
         """Return the scene as decoded meshcat commands, in the order a browser replays them."""
@@ -177,13 +182,10 @@ def _standalone_html(blobs: list[bytes], title: str = "puma_fuzzy") -> str:
     return f"""<!DOCTYPE html>
 <html>
 <head><meta charset="utf-8"><title>{_html.escape(title)}</title>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-</style>
+<style>{_page.CSS}</style>
 </head>
 <body>
-<div id="meshcat-pane"></div>
+{_page.BODY}
 <script>
 {bundle}
 </script>
@@ -199,6 +201,7 @@ for (const b64 of puma_fuzzy_scene) {{
     viewer.handle_command_bytearray(bytes);
 }}
 </script>
+<script>{_page.overlay_script()}</script>
 </body>
 </html>
 """
@@ -314,6 +317,123 @@ def playback_indices(t: np.ndarray, fps: float, speed: float) -> tuple[np.ndarra
     return np.where(pick_right, right, left), tau
 
 
+# ---------------------------------------------------------------------- page overlay
+
+
+def _css_rgba(rgba: Sequence[float]) -> str:
+    r, g, b = (min(255, max(0, int(round(255 * c)))) for c in rgba[:3])
+    a = float(rgba[3]) if len(rgba) > 3 else 1.0
+    return f"rgba({r}, {g}, {b}, {a:.2f})"
+
+
+def _visual_geometries(robot: Any) -> list[Any]:
+    for attr in ("visual_model", "collision_model"):
+        model = getattr(robot, attr, None)
+        if model is not None and len(model.geometryObjects) > 0:
+            return list(model.geometryObjects)
+    return []
+
+
+def _base_points(robot: Any, q: np.ndarray) -> np.ndarray:
+    """World corners (m) of the bounding boxes of the geometry fixed to the world (the base).
+
+    Falls back to the world origin when the robot has no such geometry (or no boxes).
+    """
+    import pinocchio as pin
+
+    corners = []
+    for geom in _visual_geometries(robot):
+        if geom.parentJoint != 0:
+            continue
+        try:
+            geom.geometry.computeLocalAABB()
+            box = geom.geometry.aabb_local
+            lo, hi = np.asarray(box.min_), np.asarray(box.max_)
+        except (AttributeError, RuntimeError):
+            continue
+        scale = np.asarray(getattr(geom, "meshScale", np.ones(3)), dtype=float)
+        placement = geom.placement  # fixed to joint 0, the universe: a world placement
+        for cx in (lo[0], hi[0]):
+            for cy in (lo[1], hi[1]):
+                for cz in (lo[2], hi[2]):
+                    local = scale * np.array([cx, cy, cz])
+                    corners.append(placement.act(local))
+    if not corners:
+        return np.zeros((1, 3))
+    del pin, q  # the base does not move with q
+    return np.asarray(corners, dtype=float)
+
+
+def _display_name(result: Any, label: str, single: bool) -> str:
+    meta = getattr(result, "meta", None) or {}
+    if single and label == "robot" and isinstance(meta.get("controller"), str):
+        return str(meta["controller"])
+    return label
+
+
+def _default_title(robot: Any, results: list, names: list[str]) -> str:
+    robot_name = getattr(robot, "name", None) or getattr(robot.model, "name", "robot")
+    scenarios = {
+        str((getattr(r, "meta", None) or {}).get("scenario"))
+        for r in results
+        if (getattr(r, "meta", None) or {}).get("scenario")
+    }
+    shown = " vs ".join(names) if len(names) > 1 else names[0]
+    if shown == "robot":
+        shown = "simulated motion"
+    where = f", scenario '{next(iter(scenarios))}'" if len(scenarios) == 1 else ""
+    return f"{robot_name}: {shown}{where}"
+
+
+def _legend(robot: Any, ghost: bool, traces: bool, n_arms: int) -> list[dict[str, str]]:
+    colours = []
+    for geom in _visual_geometries(robot):
+        css = _css_rgba([float(c) for c in geom.meshColor])
+        if css not in colours:
+            colours.append(css)
+    stops = ", ".join(colours[:5]) if len(colours) > 1 else (colours or ["#888"])[0]
+    arm_css = f"linear-gradient(90deg, {stops})" if len(colours) > 1 else stops
+    what = "arms" if n_arms > 1 else "arm"
+    items = [
+        {
+            "label": f"{what}: the simulated motion q(t), in the URDF's colours",
+            "css": arm_css,
+            "shape": "box",
+        }
+    ]
+    if ghost:
+        items.append(
+            {
+                "label": "ghost: the desired motion q_d(t)",
+                "css": _css_rgba(GHOST_RGBA),
+                "shape": "box",
+            }
+        )
+    if traces:
+        items.append(
+            {
+                "label": "path of the end effector, actual q(t)",
+                "css": _css_rgba(TRACE_ACTUAL_RGB),
+                "shape": "line",
+            }
+        )
+        items.append(
+            {
+                "label": "path of the end effector, desired q_d(t)",
+                "css": _css_rgba(TRACE_DESIRED_RGB),
+                "shape": "line",
+            }
+        )
+    items.append(
+        {
+            "label": "floor grid: 0.25 m squares under the base",
+            "css": _css_rgba(FLOOR_RGB),
+            "shape": "line",
+        }
+    )
+    return items
+
+
 # ------------------------------------------------------------------------------ arms
 
 
@@ -421,6 +541,7 @@ class Viewer:
         self._window = window
         self.vis = meshcat.Visualizer(window=window)
         self._groups: list[str] = []
+        self._base_z: float | None = None  # m: floor height of the robots drawn
         self._animated = False
         self.duration: float = 0.0  # s of scene time of the current animation
 
@@ -469,6 +590,7 @@ class Viewer:
         for group in self._groups:
             self.vis[group].delete()
         self._groups = []
+        self._base_z = None
         if self._animated:
             import meshcat.animation
 
@@ -496,7 +618,24 @@ class Viewer:
         self._new_group(label, (0.0, 0.0, 0.0))
         arm = _Arm(self.vis, robot, f"{label}/arm", None)
         arm.display(q)
-        self._frame_camera(_frame_positions(model, _end_effector_frame_id(model, robot), q[None]))
+        ee = _frame_positions(model, _end_effector_frame_id(model, robot), q[None])
+        base = _base_points(robot, q)
+        self._base_z = float(base[:, 2].min())
+        points = np.vstack([ee, base])
+        self._floor(points)
+        camera = self._frame_camera(points)
+        name = getattr(robot, "name", None) or model.name
+        self._overlay(
+            {
+                "title": f"{name} at q = [{', '.join(f'{x:.3g}' for x in q)}] rad",
+                "subtitle": "A still pose (no animation).",
+                "legend": _legend(robot, False, False, 1),
+                "groups": [],
+                "animated": False,
+                "static_time": "",
+                "camera": camera,
+            }
+        )
         return self
 
     @staticmethod
@@ -521,8 +660,12 @@ class Viewer:
         spacing: float | None = None,
         play: bool = True,
         repetitions: int = 1,
+        title: str | None = None,
     ) -> Viewer:
         """Animate one result, or several side by side, on meshcat's timeline.
+
+        The page shows, as HTML over the 3-D view, a title, a legend (arm, ghost of q_d,
+        traces), the simulation time while it plays and the name of each arm.
 
         Args:
             results: a ``SimulationResult`` (t (T,) s, q and q_d (T, nq) rad) or a
@@ -538,6 +681,7 @@ class Viewer:
             spacing: distance (m) between arms side by side (default: from their reach).
             play: start playing at once.
             repetitions: times the clip plays.
+            title: the page's title (default: robot, controllers and scenario).
 
         Raises:
             InputError: a result does not fit the robot (shapes, NaN, times).
@@ -603,6 +747,13 @@ class Viewer:
                     frame = anim.at_frame(self.vis, k)
                     for node, T in zip(paths_, arm.placements(qs[i]), strict=True):
                         frame[node].set_transform(T)
+            if ghost:  # the base does not move: a ghost of it would only tint the real one
+                ghost_arm = shown[1][0]
+                for node, geom in zip(
+                    ghost_arm.node_paths(), ghost_arm.visual_model.geometryObjects, strict=True
+                ):
+                    if geom.parentJoint == 0:
+                        self.vis[node].set_property("visible", False)
             if traces:
                 self._line(f"{label}/trace_actual", p_act, TRACE_ACTUAL_RGB)
                 self._line(f"{label}/trace_desired", p_des, TRACE_DESIRED_RGB)
@@ -610,8 +761,67 @@ class Viewer:
         self._animated = True
         self.duration = duration
         shown_points = [np.vstack(p) + o for p, o in zip(paths, offsets, strict=True)]
-        self._frame_camera(np.vstack(shown_points))
+        base = [
+            _base_points(robot, q[0]) + o for (_, q, _), o in zip(checked, offsets, strict=True)
+        ]
+        points = np.vstack(shown_points + base)
+        self._base_z = float(np.vstack(base)[:, 2].min())
+        self._floor(points)
+        camera = self._frame_camera(points)
+        t0 = min(float(t[0]) for t, _, _ in checked)
+        t_end = max(float(t[-1]) for t, _, _ in checked)
+        names = [_display_name(r, lab, single) for r, lab in zip(results, labels, strict=True)]
+        self._overlay(
+            {
+                "title": title if title is not None else _default_title(robot, results, names),
+                "subtitle": (
+                    f"{len(results)} arms side by side, named above each. " if not single else ""
+                )
+                + "Play, pause and scrub: Open Controls > Animations.",
+                "legend": _legend(robot, ghost, traces, len(results)),
+                "groups": [{"path": lab, "name": n} for lab, n in zip(labels, names, strict=True)],
+                "animated": True,
+                "t0": t0,
+                "t_end": t_end,
+                "speed": speed,
+                "speed_text": f"{speed:g}x speed",
+                "camera": camera,
+            }
+        )
         return self
+
+    def _overlay(self, data: dict) -> None:
+        """Send the page's title, legend, time settings and camera (see ``_page``)."""
+        import json
+
+        self.vis.set_property(_page.OVERLAY_PROPERTY, json.dumps(data))
+        if isinstance(self._window, _RecordingWindow):
+            self._window.page_title = str(data.get("title") or "puma_fuzzy")
+
+    def _floor(self, points: np.ndarray) -> None:
+        """Hide meshcat's 20 m grid; draw one under the base, a little wider than the scene.
+
+        The floor sits at the lowest point of the robots' fixed (base) geometry. A grid that
+        ends before the camera also renders in headless (SwiftShader) browsers, which drop
+        lines passing behind the camera.
+        """
+        import meshcat.geometry as g
+
+        self.vis["/Grid"].set_property("visible", False)
+        z = float(points[:, 2].min()) if self._base_z is None else self._base_z
+        lo, hi = points[:, :2].min(axis=0) - 0.5, points[:, :2].max(axis=0) + 0.5
+        step = 0.25  # m between grid lines
+        xs = np.arange(math.floor(lo[0] / step), math.ceil(hi[0] / step) + 1) * step
+        ys = np.arange(math.floor(lo[1] / step), math.ceil(hi[1] / step) + 1) * step
+        segs = [((x, ys[0], z), (x, ys[-1], z)) for x in xs]
+        segs += [((xs[0], y, z), (xs[-1], y, z)) for y in ys]
+        pts = np.asarray(segs, dtype=np.float32).reshape(-1, 3).T
+        self.vis["_floor"].set_object(
+            g.LineSegments(
+                g.PointsGeometry(np.ascontiguousarray(pts)),
+                g.LineBasicMaterial(color=_rgb_int(FLOOR_RGB)),
+            )
+        )
 
     @staticmethod
     def _labels(results: list, labels: Sequence[str] | None, single: bool) -> list[str]:
@@ -641,24 +851,34 @@ class Viewer:
         geometry = g.PointsGeometry(np.ascontiguousarray(points.T, dtype=np.float32))
         self.vis[path].set_object(g.Line(geometry, g.LineBasicMaterial(color=_rgb_int(rgb))))
 
-    def _frame_camera(self, points: np.ndarray) -> None:
-        """Look at the scene from the +x side, above, far enough that the points and arm fit."""
-        extent = float(np.max(np.abs(points))) + 0.3  # m, from the world origin
-        direction = np.array([1.0, 0.35, 0.55])
-        self.set_camera(max(1.2, 1.9 * extent) * direction / np.linalg.norm(direction))
+    def _frame_camera(self, points: np.ndarray) -> dict[str, list[float]]:
+        """Frame ``points`` (world, m): camera on the +x side, above; returns it for the page.
+
+        The page (see ``_page``) aims the orbit target at the middle of the scene; meshcat's
+        own page keeps looking at the origin, so the position set here frames both.
+        """
+        lo, hi = points.min(axis=0), points.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        radius = max(0.3, 0.5 * float(np.linalg.norm(hi - lo)))  # m
+        direction = np.array([1.0, 0.55, 0.45])
+        direction /= np.linalg.norm(direction)
+        # 75 deg vertical field of view: the bounding sphere fits at about radius / tan(30 deg)
+        position = centre + 1.6 * radius * direction
+        self.set_camera(position)
+        return {"position": position.tolist(), "target": centre.tolist()}
 
     def set_camera(self, position: Any) -> None:
-        """Put the camera at ``position`` (world x, y, z, m); it keeps looking at the origin.
+        """Put the camera at ``position`` (world x, y, z in m, z up); it looks at the origin.
 
         pin 4.1.0's setCameraPosition is broken with meshcat 0.3.2; this sets the
-        ``position`` property of meshcat's camera object (world coordinates, z up,
-        as measured in the browser).
+        ``position`` property of meshcat's camera object, which lives in three.js
+        coordinates (y up): world (x, y, z) is sent as (x, z, -y).
         """
         p = finite_array("position", position)
         if p.shape != (3,):
             raise InputError(f"position must have shape (3,) (x, y, z in m); got {p.shape}")
         self.vis["/Cameras/default/rotated/<object>"].set_property(
-            "position", [float(p[0]), float(p[1]), float(p[2])]
+            "position", [float(p[0]), float(p[2]), -float(p[1])]
         )
 
     # -- output --------------------------------------------------------------------
