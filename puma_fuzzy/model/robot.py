@@ -531,6 +531,10 @@ def _robot_from_name(name: str, **options: Any) -> Robot:
     path = Path(loader.df_path)
     summary = check_urdf_file(path)
     wrapper = loader.robot
+    names = sorted(wrapper.model.names[j] for j in range(1, wrapper.model.njoints))
+    if names == sorted(summary.placements):  # fixed base, as the file describes it
+        verify_model(wrapper.model, summary, str(path))
+        check_moves_mass(wrapper.model, str(path))
     fv, fc = urdf_friction(wrapper.model, summary)
     return Robot(
         wrapper.model,

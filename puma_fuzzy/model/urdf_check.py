@@ -35,8 +35,8 @@ Rules (SI units):
       I1 + I2 >= I3 (all permutations), i.e. it is the inertia of some real mass distribution
       (an all-zero tensor, a point mass, is accepted);
     * ``damping`` (viscous, N m s/rad) and ``friction`` (Coulomb, N m) are finite and >= 0;
-    * revolute and prismatic joints have a ``<limit>`` with ``effort`` and ``velocity``
-      (urdfdom requires them); ``lower <= upper``; ``velocity`` and ``effort`` are >= 0.
+    * revolute and prismatic joints have a ``<limit>``; a ``<limit>`` has ``effort`` and
+      ``velocity`` (urdfdom requires them); ``lower <= upper``; ``velocity``, ``effort`` >= 0.
 """
 
 from __future__ import annotations
@@ -435,9 +435,8 @@ def _joint_numbers(joint: ET.Element, name: str, jtype: str) -> dict[str, Any]:
         )
     if lim is not None:
         lw = f"{where} <limit>"
-        need = None if jtype in ("revolute", "prismatic") else inf
-        velocity = _float_attr(lim, "velocity", need, lw, name)
-        effort = _float_attr(lim, "effort", need, lw, name)
+        velocity = _float_attr(lim, "velocity", None, lw, name)  # urdfdom requires both
+        effort = _float_attr(lim, "effort", None, lw, name)
         raw_lower = _float_attr(lim, "lower", 0.0, lw, name)
         raw_upper = _float_attr(lim, "upper", 0.0, lw, name)
         if jtype != "continuous":
