@@ -64,8 +64,18 @@ class _Finder(importlib.abc.MetaPathFinder):
         return importlib.machinery.ModuleSpec(fullname, _Alias(old, MOVED[old]))
 
 
+#: old modules whose name is also a function of the package (``pf.simulate``, ``pf.compare``)
+SHADOWED = ("simulate", "compare")
+
+
 def install() -> None:
-    """Put the alias finder on ``sys.meta_path`` (once)."""
+    """Put the alias finder on ``sys.meta_path`` (once).
+
+    The old modules named like a package function are registered up front: importing a new
+    entry of ``sys.modules`` would rebind ``puma_fuzzy.simulate`` from the function to the module.
+    """
+    for old in SHADOWED:
+        sys.modules.setdefault(f"puma_fuzzy.{old}", importlib.import_module(MOVED[old]))
     if not any(isinstance(f, _Finder) for f in sys.meta_path):
         sys.meta_path.append(_Finder())
 

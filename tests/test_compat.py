@@ -6,10 +6,10 @@ import sys
 import pytest
 
 import puma_fuzzy
-from puma_fuzzy._compat import MOVED
+from puma_fuzzy._compat import MOVED, SHADOWED
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
+@pytest.mark.parametrize("old", sorted(set(MOVED) - set(SHADOWED)))
 def test_old_module_path_is_the_new_module_with_a_warning(old):
     sys.modules.pop(f"puma_fuzzy.{old}", None)
     with pytest.warns(DeprecationWarning, match=rf"puma_fuzzy\.{old} moved to {MOVED[old]}"):
@@ -26,3 +26,10 @@ def test_old_module_attribute_warns(monkeypatch):
 def test_unknown_attribute_is_attribute_error():
     with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
         puma_fuzzy.nonexistent  # noqa: B018
+
+
+@pytest.mark.parametrize("old", SHADOWED)
+def test_old_module_named_like_a_function_keeps_the_function(old):
+    mod = importlib.import_module(f"puma_fuzzy.{old}")
+    assert mod is importlib.import_module(MOVED[old])
+    assert callable(getattr(puma_fuzzy, old)) and not isinstance(getattr(puma_fuzzy, old), type(mod))
