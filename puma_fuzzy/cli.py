@@ -109,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Computed torque control of a Puma 600, classical and fuzzy "
         "(Pinocchio dynamics).",
     )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     sub.add_parser("scenarios", help="list the named scenarios")
@@ -291,6 +294,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             equal_peak=args.equal_peak,
             quiet=args.quiet,
             progress=None if args.quiet else (lambda msg: _say(False, f"  running {msg}")),
+            progress_bar=False,  # the CLI prints one line per run instead
         )
     except KeyboardInterrupt as exc:
         return _write_interrupted(exc, out, args.save_results)

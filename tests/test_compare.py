@@ -100,7 +100,7 @@ def test_rows_files_and_table(short_cmp, tmp_path):
         for x in rows
         if x["scenario"] == "mass" and x["controller"] == "pd_g" and x["joint"] == "2"
     )
-    assert float(r["peak_torque"]) == short_cmp.row("mass", "pd_g").metrics.peak_torque[1]
+    assert float(r["peak_torque_Nm"]) == short_cmp.row("mass", "pd_g").metrics.peak_torque[1]
     table = short_cmp.table()
     assert "CTC at fuzzy max gains" in table and "never" in table  # mass: joints 2, 3 never settle
 

@@ -237,3 +237,89 @@ def test_monte_carlo_figures_explain_themselves(puma):
     env = mc.plot_error_envelope()
     assert "deg" in env.axes[0].get_ylabel() and env.axes[-1].get_xlabel() == "t (s)"
     assert env.axes[0].get_title().startswith("Tracking error of CTC over 8 plants")
+
+
+# ------------------------------------------------------- reprs, CSV units, --version
+
+
+def test_short_reprs(runs, puma):
+    import dataclasses
+
+    import puma_fuzzy as pf
+    from puma_fuzzy.sim.scenarios import SCENARIOS
+    from puma_fuzzy.studies.uncertainty import Uniform
+
+    text = repr(runs["CTC"])
+    assert text.startswith("SimulationResult(controller='CTC'") and len(text) < 200
+    assert "501 samples" in text and "3 joints" in text
+    mc = pf.monte_carlo(
+        puma,
+        classical_ctc(puma, name="CTC"),
+        PaperTrajectory(),
+        0.2,
+        1e-3,
+        pf.PlantUncertainty(mass_scale=Uniform(0.9, 1.1)),
+        5,
+        seed=2,
+        progress=False,
+        transient=0.1,
+    )
+    for obj, start in ((mc, "MonteCarloResult(seed=2, 5 plants"), (mc.batch, "BatchResult(")):
+        assert repr(obj).startswith(start) and len(repr(obj)) < 250
+        assert str(obj) == repr(obj)
+    sc = dataclasses.replace(SCENARIOS["exact"], t_final=0.2, transient=0.1)
+    cmp = pf.compare([sc], ["ctc"], model=puma, equal_peak=False, progress_bar=False)
+    assert repr(cmp) == (
+        "Comparison(1 run: scenarios [exact] x controllers ['ctc']; "
+        ".table(), .verdicts(), .results[(scenario, controller)])"
+    )
+
+
+def test_metrics_csv_header_has_units(puma, tmp_path):
+    import csv
+    import dataclasses
+
+    import puma_fuzzy as pf
+    from puma_fuzzy.sim.scenarios import SCENARIOS
+
+    sc = dataclasses.replace(SCENARIOS["exact"], t_final=0.2, transient=0.1)
+    cmp = pf.compare([sc], ["ctc"], model=puma, equal_peak=False, progress_bar=False)
+    with cmp.to_csv(tmp_path / "m.csv").open() as fh:
+        header = next(csv.reader(fh))
+    assert header[:4] == ["scenario", "controller", "label", "joint"]
+    for name in (
+        "settling_time_s",
+        "rms_error_rad",
+        "iae_rad_s",
+        "itae_rad_s2",
+        "peak_torque_Nm",
+        "band_rad",
+        "kp_min_per_s2",
+        "kv_max_per_s",
+    ):
+        assert name in header
+    assert "rms_error" not in header
+
+
+def test_compare_progress_bar(puma, capsys):
+    import dataclasses
+
+    import puma_fuzzy as pf
+    from puma_fuzzy.sim.scenarios import SCENARIOS
+
+    sc = dataclasses.replace(SCENARIOS["exact"], t_final=0.1, transient=0.05)
+    pf.compare([sc], ["ctc", "pd_g"], model=puma, equal_peak=False, progress_bar=True)
+    err = capsys.readouterr().err
+    assert "compare" in err and "0/2" in err and "exact: pd_g" in err
+    pf.compare([sc], ["ctc"], model=puma, equal_peak=False, progress=lambda m: None)
+    assert capsys.readouterr().err == ""  # a progress callback replaces the bar
+
+
+def test_cli_version(capsys):
+    import puma_fuzzy
+    from puma_fuzzy import cli
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"puma-fuzzy {puma_fuzzy.__version__}"

@@ -78,6 +78,17 @@ class BatchResult:
     interrupted: bool = False
     meta: dict[str, Any] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        ctrl = self.meta.get("controller")
+        who = f"controller={ctrl!r}, " if ctrl else ""
+        logged = ", ".join(self.signals) or "none"
+        status = ", interrupted" if self.interrupted else ""
+        return (
+            f"BatchResult({who}{self.n_plants} plants x {self.n_joints} joints, "
+            f"t_end = {self.t_end:.4g} s, {int(self.diverged.sum())} diverged, "
+            f"signals logged: {logged}{status})"
+        )
+
     @property
     def n_plants(self) -> int:
         """Number of plants B."""
@@ -183,5 +194,3 @@ class BatchResult:
         """Bytes held by the logged arrays."""
         arrays = [self.t, self.q_d, self.v_d, self.a_d, self.tau_ext, *self.signals.values()]
         return int(sum(a.nbytes for a in arrays))
-
-

@@ -99,6 +99,22 @@ class SimulationResult:
         """Velocity error e' = v_d - v (rad/s), (T, n)."""
         return self.v_d - self.v
 
+    def __repr__(self) -> str:
+        m = self.meta
+        what = ", ".join(
+            f"{k}={m[k]!r}" for k in ("controller", "scenario", "integrator") if m.get(k)
+        )
+        span = f"t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if self.t.size else "no samples"
+        err = (
+            f", max |e| = {np.rad2deg(np.abs(self.e).max()):.3g} deg"
+            if self.e.size and np.isfinite(self.e).all()
+            else ""
+        )
+        return (
+            f"SimulationResult({what + ', ' if what else ''}{self.n_samples} samples, {span}, "
+            f"{self.n_joints} joints{err})"
+        )
+
     @property
     def n_joints(self) -> int:
         """Number of joints n."""

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write, atomic_write_text
+from .._progress import progress_bar as _progress_bar
 from .._validation import finite_array
 from ..control.controllers import (
     PAPER_KP,
@@ -53,6 +54,21 @@ __all__ = [
 ]
 
 ControllerFactory = Callable[[Any, Scenario, Any], Any]
+
+CSV_UNITS: dict[str, str] = {
+    "settling_time": "s",
+    "rms_error": "rad",
+    "max_error": "rad",
+    "rms_error_after": "rad",
+    "max_error_after": "rad",
+    "iae": "rad_s",
+    "itae": "rad_s2",
+    "peak_torque": "Nm",
+    "rms_torque": "Nm",
+    "torque_variation": "Nm",
+    "band": "rad",
+}
+"""Metric -> unit suffix of its column in :meth:`Comparison.to_csv` (``settling_time_s``)."""
 
 
 def _common(scenario: Scenario) -> dict[str, Any]:
@@ -124,6 +140,15 @@ class Comparison:
     results: dict[tuple[str, str], SimulationResult] = field(repr=False)
     equal_peak: dict[str, float]  # scenario -> gain scale s (Kp = 300 s^2, Kv = 35 s)
     scenarios: dict[str, Scenario] = field(repr=False)
+
+    def __repr__(self) -> str:
+        scenarios = ", ".join(self.scenarios)
+        controllers = list(dict.fromkeys(r.controller for r in self.rows))
+        runs = f"{len(self.rows)} run{'s' if len(self.rows) != 1 else ''}"
+        return (
+            f"Comparison({runs}: scenarios [{scenarios}] x controllers {controllers}; "
+            f".table(), .verdicts(), .results[(scenario, controller)])"
+        )
 
     def row(self, scenario: str, controller: str) -> ComparisonRow:
         """Return the row of one (scenario, controller)."""
@@ -258,20 +283,14 @@ class Comparison:
         )
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """One row per (scenario, controller, joint) with every metric (written atomically)."""
-        metric_names = [
-            "settling_time",
-            "rms_error",
-            "max_error",
-            "rms_error_after",
-            "max_error_after",
-            "iae",
-            "itae",
-            "peak_torque",
-            "rms_torque",
-            "torque_variation",
-            "band",
-        ]
+        """One row per (scenario, controller, joint) with every metric (written atomically).
+
+        Column names end in their unit (:data:`CSV_UNITS`): ``settling_time_s``,
+        ``rms_error_rad``, ``iae_rad_s``, ``peak_torque_Nm``, ... The gain columns
+        ``kp_min_per_s2`` etc. hold 1/s^2 and 1/s for the CTC rows; the PD + gravity rows
+        (``pd_g``) hold N m/rad and N m s/rad there.
+        """
+        metric_names = list(CSV_UNITS)
 
         def write(fh: Any) -> None:
             w = csv.writer(fh)
@@ -281,11 +300,11 @@ class Comparison:
                     "controller",
                     "label",
                     "joint",
-                    *metric_names,
-                    "kp_min",
-                    "kp_max",
-                    "kv_min",
-                    "kv_max",
+                    *[f"{k}_{u}" for k, u in CSV_UNITS.items()],
+                    "kp_min_per_s2",
+                    "kp_max_per_s2",
+                    "kv_min_per_s",
+                    "kv_max_per_s",
                 ]
             )
             for r in self.rows:
@@ -408,6 +427,7 @@ def compare(
     equal_peak: bool = True,
     quiet: bool = True,
     progress: Callable[[str], None] | None = None,
+    progress_bar: bool | None = None,
 ) -> Comparison:
     """Run every controller on every scenario; add the equal-peak-torque CTC baseline.
 
@@ -419,6 +439,8 @@ def compare(
         equal_peak: add ``ctc_equal_peak`` (needs ``fuzzy`` among ``controllers``).
         quiet: no per-run progress bars.
         progress: called with a short message before each run (the CLI prints it).
+        progress_bar: a tqdm bar over the runs (a widget in Jupyter); None (default):
+            shown in Jupyter or on a terminal, unless ``progress`` is given.
 
     Raises:
         ConfigurationError: empty, duplicated or unknown scenario or controller names.
@@ -449,24 +471,39 @@ def compare(
     rows: list[ComparisonRow] = []
     results: dict[tuple[str, str], SimulationResult] = {}
     scales: dict[str, float] = {}
+    bar = _progress_bar(
+        progress_bar if progress is None or progress_bar is not None else False,
+        total=len(scs) * (len(controllers) + int(equal_peak and "fuzzy" in controllers)),
+        desc="compare",
+        unit="run",
+    )
+
+    def step(message: str) -> None:
+        if progress:
+            progress(message)
+        if bar is not None:
+            bar.set_postfix_str(message)
+
     try:
         for sc in scs:
             plant = sc.plant(model)
             for key in controllers:
-                if progress:
-                    progress(f"{sc.name}: {key}")
+                step(f"{sc.name}: {key}")
                 ctrl = make_controller(key, model, sc, scheduler)
                 res = sc.run(ctrl, plant, quiet=quiet)
                 results[(sc.name, key)] = res
                 rows.append(_row(sc, key, res))
+                if bar is not None:
+                    bar.update(1)
             if equal_peak and (sc.name, "fuzzy") in results:
-                if progress:
-                    progress(f"{sc.name}: ctc_equal_peak (bisection on the gain scale)")
+                step(f"{sc.name}: ctc_equal_peak (bisection on the gain scale)")
                 target = np.abs(results[(sc.name, "fuzzy")].tau).max(axis=0)
                 s, res = equal_peak_scale(sc, model, plant, target)
                 scales[sc.name] = s
                 results[(sc.name, "ctc_equal_peak")] = res
                 rows.append(_row(sc, "ctc_equal_peak", res))
+                if bar is not None:
+                    bar.update(1)
     except KeyboardInterrupt as exc:
         # keep what is done: the caller (e.g. the CLI) can still write the finished runs
         done = {r.scenario for r in rows}
@@ -476,6 +513,9 @@ def compare(
         per_scenario = len(controllers) + int(equal_peak and "fuzzy" in controllers)
         exc.planned = len(scs) * per_scenario  # type: ignore[attr-defined]
         raise
+    finally:
+        if bar is not None:
+            bar.close()
     return Comparison(tuple(rows), results, scales, {s.name: s for s in scs})
 
 

@@ -54,6 +54,19 @@ class MonteCarloResult:
     uncertainty: Any
     seed: int | None
 
+    def __repr__(self) -> str:
+        b = self.batch
+        rms = b.percentiles((50.0,))["rms_error"][0] if b.n_plants > int(b.diverged.sum()) else None
+        median = (
+            f", median RMS error {'/'.join(f'{x:.3g}' for x in np.rad2deg(rms))} deg"
+            if rms is not None
+            else ""
+        )
+        return (
+            f"MonteCarloResult(seed={self.seed}, {b.n_plants} plants, "
+            f"{int(b.diverged.sum())} diverged{median}; .summary(), .metrics, .table, .batch)"
+        )
+
     @property
     def metrics(self) -> dict[str, np.ndarray]:
         """Per-plant metrics, name -> (B, n)."""
