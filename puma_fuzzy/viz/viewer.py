@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write_text
+from .._progress import progress_bar
 from .._validation import finite_array
 from ..errors import ConfigurationError, InputError, ViewerError
 from . import _page
@@ -62,6 +63,7 @@ FLOOR_RGB = (0.45, 0.45, 0.50)
 """Colour of the floor grid drawn under the robots' base."""
 
 _MAX_TRACE_POINTS = 2000
+_PROGRESS_FRAMES = 3000  # recordings of more frames (about 2 s or more) show a progress bar
 
 # ----------------------------------------------------------------------------- server
 
@@ -731,6 +733,14 @@ class Viewer:
         self.clear()
         anim = meshcat.animation.Animation(default_framerate=fps)
         duration = 0.0
+        n_frames = sum(playback_indices(t, fps, speed)[0].size for t, _, _ in checked)
+        n_frames *= 2 if ghost else 1
+        bar = progress_bar(
+            None if n_frames > _PROGRESS_FRAMES else False,
+            total=n_frames,
+            desc="recording animation",
+            unit="frame",
+        )
         for (t, q, q_d), label, offset, (p_act, p_des) in zip(
             checked, labels, offsets, paths, strict=True
         ):
@@ -747,6 +757,8 @@ class Viewer:
                     frame = anim.at_frame(self.vis, k)
                     for node, T in zip(paths_, arm.placements(qs[i]), strict=True):
                         frame[node].set_transform(T)
+                if bar is not None:
+                    bar.update(idx.size)
             if ghost:  # the base does not move: a ghost of it would only tint the real one
                 ghost_arm = shown[1][0]
                 for node, geom in zip(
@@ -757,6 +769,8 @@ class Viewer:
             if traces:
                 self._line(f"{label}/trace_actual", p_act, TRACE_ACTUAL_RGB)
                 self._line(f"{label}/trace_desired", p_des, TRACE_DESIRED_RGB)
+        if bar is not None:
+            bar.close()
         self.vis.set_animation(anim, play=play, repetitions=int(repetitions))
         self._animated = True
         self.duration = duration
