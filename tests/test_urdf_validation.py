@@ -244,6 +244,8 @@ def test_size_limits_are_keywords(tmp_path):
         puma_fuzzy.load_robot(path, max_dof=10)
     with pytest.raises(ModelError, match="12 joints exceed the limit of 5.*max_joints"):
         puma_fuzzy.load_robot(path, max_joints=5)
+    with pytest.raises(ModelError, match="13 links exceed the limit of 12.*max_links"):
+        puma_fuzzy.load_robot(path, max_links=12)
     robot = puma_fuzzy.load_robot(path, max_dof=12)
     assert robot.nv == 12
     assert robot.total_mass() == pytest.approx(12.0, rel=1e-12)

@@ -454,13 +454,13 @@ def _geometry(model: pin.Model, path: Path, kind: Any) -> pin.GeometryModel | No
         return None
 
 
-def check_moves_mass(model: pin.Model, source: str) -> None:
+def check_moves_mass(model: pin.Model, source: str, data: Any = None) -> None:
     """Raise ModelError if some joint moves no inertia (a zero row of M, NaN accelerations).
 
     Checked at the neutral configuration: ``M[i, i] = 0`` means the subtree the joint
     carries has no mass and no rotational inertia about the joint.
     """
-    M = pin.crba(model, model.createData(), pin.neutral(model))
+    M = pin.crba(model, model.createData() if data is None else data, pin.neutral(model))
     diag = np.diag(M)
     for j in range(1, model.njoints):
         sl = slice(model.idx_vs[j], model.idx_vs[j] + model.nvs[j])
@@ -484,8 +484,9 @@ def build_checked_model(
         )
     except Exception as exc:
         raise ModelError(f"{source}: Pinocchio could not build a model ({exc})") from exc
-    verify_model(model, summary, source)
-    check_moves_mass(model, source)
+    data = model.createData()  # 0.3 s at MAX_DOF joints: made once for both checks
+    verify_model(model, summary, source, data)
+    check_moves_mass(model, source, data)
     return model
 
 
@@ -556,6 +557,7 @@ def load_robot(
     friction_velocity_scale: float = 0.01,
     max_dof: int = MAX_DOF,
     max_joints: int = MAX_JOINTS,
+    max_links: int = MAX_LINKS,
 ) -> Robot:
     """Robot from a URDF path or an example-robot-data name ("ur5", "panda", "double_pendulum").
 
@@ -565,11 +567,12 @@ def load_robot(
     "unspecified", also give inf). Models are kept as loaded (panda keeps its two finger
     joints: nq = 9).
 
-    ``max_dof`` and ``max_joints`` bound the size of a URDF file (defaults
-    :data:`~puma_fuzzy.model.urdf_check.MAX_DOF` = 200 and ``MAX_JOINTS`` = 1000); the file
-    size is bounded by ``MAX_URDF_BYTES``. After Pinocchio builds the model its bodies
-    (mass, centre of mass, inertia), joint placements and axes are compared with the file,
-    and every joint must move some mass.
+    ``max_dof``, ``max_joints`` and ``max_links`` bound the size of a URDF file (defaults
+    :data:`~puma_fuzzy.model.urdf_check.MAX_DOF` = 200, ``MAX_JOINTS`` = ``MAX_LINKS`` =
+    1000), checked before Pinocchio builds anything; the file size is bounded by
+    ``MAX_URDF_BYTES`` (10 MB), checked before it is read. After Pinocchio builds the
+    model its bodies (mass, centre of mass, inertia), joint placements and axes are
+    compared with the file, and every joint must move some mass.
 
     Raises:
         FileNotFoundError: ``source`` looks like a path (has a suffix or a separator) that
@@ -583,5 +586,7 @@ def load_robot(
         "friction_velocity_scale": friction_velocity_scale,
     }
     if isinstance(source, Path) or any(s in str(source) for s in ("/", "\\", ".")):
-        return robot_from_file(Path(source), max_dof=max_dof, max_joints=max_joints, **options)
+        return robot_from_file(
+            Path(source), max_dof=max_dof, max_joints=max_joints, max_links=max_links, **options
+        )
     return _robot_from_name(str(source), **options)

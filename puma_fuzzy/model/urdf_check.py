@@ -726,12 +726,13 @@ def check_urdf_file(path: str | Path, **limits: int) -> UrdfSummary:
 # ------------------------------------------------------------------------------ model
 
 
-def verify_model(model: Any, summary: UrdfSummary, source: str) -> None:
+def verify_model(model: Any, summary: UrdfSummary, source: str, data: Any = None) -> None:
     """Compare the model Pinocchio built with what the file says; ModelError on a difference.
 
     A backstop behind :func:`check_urdf_text`: whatever urdfdom silently dropped or misread
     (an ``<inertial>``, a joint) shows up here as a wrong mass, centre of mass, inertia,
     joint placement, axis or joint count. Tolerance: 1e-9 relative to each quantity's scale.
+    ``data`` (a ``model.createData()``, costly for large models) is made when not given.
     """
     import pinocchio as pin
 
@@ -772,7 +773,7 @@ def verify_model(model: Any, summary: UrdfSummary, source: str) -> None:
                     f"{body.com.tolist()} and {body.inertia.tolist()}{dropped}",
                     element=body.links[0],
                 )
-    data = model.createData()
+    data = model.createData() if data is None else data
     pin.computeJointJacobians(model, data, pin.neutral(model))
     for j in range(1, model.njoints):
         jname = model.names[j]
