@@ -25,8 +25,9 @@ Rules (SI units):
       spaces), mass, the six inertia entries (all required), joint axes (3 numbers, length
       >= :data:`MIN_AXIS_NORM`), limits, dynamics, mimic, safety controller, calibration,
       and the visual/collision origins and primitive sizes;
-    * lengths, masses and inertias have magnitude <= :data:`MAX_MAGNITUDE` (so that
-      dynamics at inputs within :data:`puma_fuzzy.model.robot.STATE_LIMIT` stay finite);
+    * lengths, masses and inertias have magnitude <= :data:`MAX_MAGNITUDE` (so that the
+      terms of the dynamics at inputs within :data:`puma_fuzzy.model.robot.STATE_LIMIT`
+      stay far below the double range);
     * an ``<inertial>`` has ``<mass value=>`` and ``<inertia>``; its mass m is
       >= :data:`MIN_MASS` (or
       exactly 0 with an all-zero tensor: the common way of writing a massless link);
