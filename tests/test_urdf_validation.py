@@ -406,6 +406,16 @@ def test_rewired_trees_give_a_valid_model_or_a_model_error(tmp_path, changes, ax
         return
     assert robot.nv == 3
     M = robot.mass_matrix(np.zeros(3))
-    assert np.linalg.eigvalsh(M).min() > 0
-    assert np.isfinite(robot.forward_dynamics(np.zeros(3), np.zeros(3), np.ones(3))).all()
+    eig = np.linalg.eigvalsh(M)
+    if eig.min() <= 1e-12 * eig.max():
+        # a rewired arm can be singular at q = 0 (two axes moving the same body the same way):
+        # forward dynamics then refuses when the result is not finite, never returns NaN
+        try:
+            a = robot.forward_dynamics(np.zeros(3), np.zeros(3), np.ones(3))
+        except InputError as exc:
+            assert "not finite for these inputs" in str(exc)
+        else:
+            assert np.isfinite(a).all()
+    else:
+        assert np.isfinite(robot.forward_dynamics(np.zeros(3), np.zeros(3), np.ones(3))).all()
     assert robot.total_mass() + robot.model.inertias[0].mass == pytest.approx(TOTAL_MASS)
