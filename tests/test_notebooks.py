@@ -1,4 +1,8 @@
-"""Notebooks in notebooks/ run top to bottom, headless, offline; committed without outputs."""
+"""Notebooks in notebooks/ run top to bottom, headless, offline; committed without outputs.
+
+They run under the kernel's default matplotlib backend (inline), as a user's Jupyter does,
+and every cell that draws a figure must show it: an ``image/png`` output.
+"""
 
 from __future__ import annotations
 
@@ -15,8 +19,17 @@ NAMES = [p.stem for p in NOTEBOOKS]
 CELL_TIMEOUT = 120  # s: each notebook runs in a few seconds here; a cell past 2 min fails
 
 
-def test_the_four_notebooks_exist():
-    assert NAMES == ["01_quickstart", "02_paper", "03_fuzzy_scheduler", "04_robustness"]
+PLOTTING = re.compile(r"plt\.show\(\)|\bplot_\w+\(")  # a cell that draws a figure
+
+
+def test_the_notebooks_exist():
+    assert NAMES == [
+        "01_quickstart",
+        "02_paper",
+        "03_fuzzy_scheduler",
+        "04_robustness",
+        "05_other_robot",
+    ]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=NAMES)
@@ -55,7 +68,7 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
     monkeypatch.setenv(
         "PYTHONPATH", os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH", "")) if p)
     )
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's default: inline
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
         nb,
@@ -68,6 +81,11 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs
     )
     assert "Traceback" not in text
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code" or not PLOTTING.search(cell.source):
+            continue
+        images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
+        assert images, f"{path.name} cell {i} draws a figure but shows none:\n{cell.source}"
     pids = [int(m) for m in re.findall(r"server pid (\d+)", text)]
     if path.stem == "01_quickstart":
         assert pids, "the quick start shows a live viewer and prints its server pid"
