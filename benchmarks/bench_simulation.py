@@ -79,11 +79,11 @@ def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dic
 
     robot = pf.load_puma()
     ctrl = fuzzy_ctc(robot) if kind == "fuzzy" else classical_ctc(robot)
-    simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, quiet=True)  # warm up
+    simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, progress=False)  # warm up
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        r = simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, quiet=True)
+        r = simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, progress=False)
         walls.append(time.perf_counter() - t0)
     steps = r.n_samples - 1
     wall = min(walls)
@@ -107,10 +107,10 @@ def case_profile(t_final: float) -> dict:
 
     robot = pf.load_puma()
     ctrl = fuzzy_ctc(robot)
-    simulate(robot, ctrl, "paper", 0.2, 1e-3, quiet=True)
+    simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
     prof = cProfile.Profile()
     prof.enable()
-    simulate(robot, ctrl, "paper", t_final, 1e-3, quiet=True)
+    simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
     prof.disable()
     out = io.StringIO()
     pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(12)
@@ -151,7 +151,7 @@ def case_batch(B: int, t_final: float, log: str, check: int, gains: str = "fuzzy
         worst = 0.0
         idx = np.linspace(0, B - 1, check).round().astype(int)
         for i in idx:
-            single = simulate(plants[i], ctrl, "paper", t_final, 1e-3, quiet=True)
+            single = simulate(plants[i], ctrl, "paper", t_final, 1e-3, progress=False)
             if "q" in res.signals and res.q.dtype == np.float64:
                 worst = max(worst, float(np.abs(res.q[:, i] - single.q).max()))
             else:  # compare the full-rate metrics (float64) with the single run's
@@ -206,7 +206,7 @@ def case_engine(B: int) -> dict:
     for method, threads in (("serial", 1), ("openmp", 2)):
         bd = BatchDynamics(models, method=method, threads=threads)
         err = float(np.abs(bd.aba(q, v, tau) - ref).max() / np.abs(ref).max())
-        out[f"{method}_us"] = timed(lambda bd=bd: bd._run("aba", q, v, tau)) * 1e6
+        out[f"{method}_us"] = timed(lambda bd=bd: bd.run_unchecked("aba", q, v, tau)) * 1e6
         out[f"{method}_relerr"] = err
     pool = pin.ModelPool(models[0], B)
     entries = pool.getModels()

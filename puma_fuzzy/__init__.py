@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from . import _compat, control, errors, fuzzy, model, results, sim, studies, viz
+from . import _compat, contracts, control, errors, fuzzy, model, results, sim, studies, viz
+from .contracts import Controller
 from .control.controllers import (
     ComputedTorqueController,
     PDGravityController,
@@ -39,7 +40,7 @@ from .model.batch_dynamics import BatchDynamics, stack_models
 from .model.puma import PUMA_URDF, load_puma
 from .model.puma600 import Puma600Parameters, UnknownParameterError, puma600_urdf
 from .model.robot import Robot, load_robot
-from .results.batch_result import BatchInterrupted, BatchResult
+from .results.batch_result import BatchInterrupted, BatchResult, SimulationInterrupted
 from .results.metrics import Metrics, compute_metrics
 from .results.result import SimulationResult
 from .sim.batch import simulate_batch

@@ -192,7 +192,7 @@ def test_fuzzy_ctc_batch_equals_single_simulations(puma, plants, initial, worker
             q0=q0[i],
             v0=v0[i],
             disturbance=dist[i],
-            quiet=True,
+            progress=False,
         )
         _assert_same(res, i, single, tol=0.0 if convention == "local" else TOL)
 
@@ -219,7 +219,7 @@ def test_openmp_path_equals_single_simulations(puma, plants, initial):
     assert res.meta["method"] == "openmp"
     for i in (0, 3, 6):
         single = simulate(
-            plants[i], ctrl, PaperTrajectory(), T_FINAL, DT, q0=q0[i], v0=v0[i], quiet=True
+            plants[i], ctrl, PaperTrajectory(), T_FINAL, DT, q0=q0[i], v0=v0[i], progress=False
         )
         _assert_same(res, i, single)
 
@@ -244,7 +244,7 @@ def test_controller_model_per_plant_and_fixed_gains_per_plant(puma, plants):
     )
     for i in (0, 4, 6):
         own = classical_ctc(plants[i], Kp=Kp[i], Kv=Kv[i])
-        single = simulate(plants[i], own, PaperTrajectory(), T_FINAL, DT, quiet=True)
+        single = simulate(plants[i], own, PaperTrajectory(), T_FINAL, DT, progress=False)
         _assert_same(res, i, single)
         # exact model and no disturbance: e'' + Kv e' + Kp e = 0 up to Euler's O(dt)
         assert np.abs(res.plant(i).e[-1]).max() < 1e-2
@@ -282,7 +282,7 @@ def test_scheduler_scale_factors_per_plant(puma, plants):
         ref_ctrl = pf.control.controllers.ComputedTorqueController(
             puma, scheduler=_ScaledScheduler(ctrl.scheduler, kp_scale[i], kv_scale[i])
         )
-        single = simulate(plants[i], ref_ctrl, PaperTrajectory(), T_FINAL, DT, quiet=True)
+        single = simulate(plants[i], ref_ctrl, PaperTrajectory(), T_FINAL, DT, progress=False)
         _assert_same(res, i, single)
 
 
@@ -312,7 +312,7 @@ def test_pd_gravity_and_zoh_control(puma, plants):
             control="zoh",
             control_dt=5 * DT,
             disturbance=dist,
-            quiet=True,
+            progress=False,
         )
         _assert_same(res, i, single)
 
@@ -336,7 +336,7 @@ def test_metrics_equal_compute_metrics_of_single_runs(puma, plants):
     assert res.signals == {} and res.t.size == 0
     finite = 0
     for i, p in enumerate(plants):
-        single = simulate(p, ctrl, PaperTrajectory(), T_FINAL, DT, quiet=True)
+        single = simulate(p, ctrl, PaperTrajectory(), T_FINAL, DT, progress=False)
         ref = compute_metrics(single, band=band, transient=TRANSIENT)
         got = res.plant_metrics(i)
         for name in pf.results.batch_result.METRIC_NAMES:
@@ -487,7 +487,7 @@ def test_divergence_flag_keeps_the_others(puma, plants):
     assert res.diverged.tolist() == [i == 2 for i in range(B)]
     assert np.isfinite(res.divergence_time[2]) and np.isinf(res.divergence_time[0])
     assert np.isnan(res.metrics["rms_error"][2]).all()
-    single = simulate(plants[5], classical_ctc(puma, Kp=300.0), "paper", T_FINAL, DT, quiet=True)
+    single = simulate(plants[5], classical_ctc(puma, Kp=300.0), "paper", T_FINAL, DT, progress=False)
     _assert_same(res, 5, single)  # a neighbour is untouched by the frozen plant
     p = res.percentiles((50.0,))
     assert np.isfinite(p["rms_error"]).all()

@@ -47,13 +47,13 @@ class ErrorScheduler:
 def test_ctc_matches_M_gamma0_plus_h_plus_F(puma, rng):
     ctrl = classical_ctc(puma)
     q, v, qd, vd, ad = rng.uniform(-1, 1, (5, 3))
-    tau, Kp, Kv = ctrl.torque(0.0, q, v, qd, vd, ad)
+    tau, Kp, Kv = ctrl.evaluate(0.0, q, v, qd, vd, ad)
     M, h = _pin_terms(puma, q, v)
     gamma0 = ad + PAPER_KV * (vd - v) + PAPER_KP * (qd - q)
     np.testing.assert_allclose(tau, M @ gamma0 + h + _coulomb(puma, v), rtol=1e-10, atol=1e-9)
     np.testing.assert_array_equal(Kp, [300.0] * 3)
     np.testing.assert_array_equal(Kv, [35.0] * 3)
-    no_f = classical_ctc(puma, friction_compensation=False).torque(0.0, q, v, qd, vd, ad)[0]
+    no_f = classical_ctc(puma, friction_compensation=False).evaluate(0.0, q, v, qd, vd, ad)[0]
     np.testing.assert_allclose(no_f, M @ gamma0 + h, rtol=1e-10, atol=1e-9)
 
 
@@ -64,10 +64,10 @@ def test_batch_equals_one_state_each(puma, rng):
         pd_gravity(puma),
     ):
         X = rng.uniform(-1, 1, (5, 4, 3))
-        tau, Kp, Kv = ctrl.torque(0.0, *X)
+        tau, Kp, Kv = ctrl.evaluate(0.0, *X)
         assert tau.shape == Kp.shape == Kv.shape == (4, 3)
         for b in range(4):
-            t1, kp1, kv1 = ctrl.torque(0.0, *X[:, b])
+            t1, kp1, kv1 = ctrl.evaluate(0.0, *X[:, b])
             np.testing.assert_allclose(tau[b], t1, rtol=1e-12, atol=1e-10)
             np.testing.assert_allclose(Kp[b], kp1)
             np.testing.assert_allclose(Kv[b], kv1)
@@ -76,11 +76,11 @@ def test_batch_equals_one_state_each(puma, rng):
 def test_scheduler_gains_used_in_law(puma, rng):
     q, v, qd, vd, ad = rng.uniform(-0.5, 0.5, (5, 3))
     fuzzy = ComputedTorqueController(puma, scheduler=ErrorScheduler())
-    tau, Kp, Kv = fuzzy.torque(0.0, q, v, qd, vd, ad)
+    tau, Kp, Kv = fuzzy.evaluate(0.0, q, v, qd, vd, ad)
     e, ed = qd - q, vd - v
     np.testing.assert_allclose(Kp, 300 + 1000 * np.abs(e))
     np.testing.assert_allclose(Kv, 35 + 10 * np.abs(ed))
-    fixed = classical_ctc(puma, Kp=Kp, Kv=Kv).torque(0.0, q, v, qd, vd, ad)[0]
+    fixed = classical_ctc(puma, Kp=Kp, Kv=Kv).evaluate(0.0, q, v, qd, vd, ad)[0]
     np.testing.assert_allclose(tau, fixed, rtol=1e-12)
     kp, kv = scheduler_gain_bounds(ConstScheduler([1, 2, 3], [4, 5, 6]), 3)
     np.testing.assert_array_equal(kp, [1, 2, 3])
@@ -91,22 +91,22 @@ def test_torque_saturation_at_urdf_limits(puma):
     ctrl = classical_ctc(puma, torque_limit="urdf")
     q = np.zeros(3)
     big = np.full(3, 10.0)  # rad of error: asks for far more than the motors give
-    tau, _, _ = ctrl.torque(0.0, q, q, big, q, q)
+    tau, _, _ = ctrl.evaluate(0.0, q, q, big, q, q)
     np.testing.assert_allclose(np.abs(tau), puma.tau_max)
-    tau, _, _ = classical_ctc(puma, torque_limit=5.0).torque(0.0, q, q, -big, q, q)
+    tau, _, _ = classical_ctc(puma, torque_limit=5.0).evaluate(0.0, q, q, -big, q, q)
     np.testing.assert_allclose(tau, -5.0)
 
 
 def test_pd_gravity_law(puma, rng):
     q, v, qd, vd = rng.uniform(-1, 1, (4, 3))
     ctrl = pd_gravity(puma, Kp=[50, 60, 70], Kv=[5, 6, 7])
-    tau, _, _ = ctrl.torque(0.0, q, v, qd, vd, np.zeros(3))
+    tau, _, _ = ctrl.evaluate(0.0, q, v, qd, vd, np.zeros(3))
     G = pin.computeGeneralizedGravity(puma.model, puma.model.createData(), q)
     np.testing.assert_allclose(tau, [50, 60, 70] * (qd - q) + [5, 6, 7] * (vd - v) + G, rtol=1e-10)
     # default gains: the CTC's 300 and 35 scaled by diag M(0)
     M0, _ = _pin_terms(puma, np.zeros(3), np.zeros(3))
     np.testing.assert_allclose(pd_gravity(puma).Kp, 300 * np.diag(M0), rtol=1e-12)
-    step = ctrl.stepper()(q, v, qd, vd, np.zeros(3))[0]
+    step = ctrl.torque(0.0, q[None], v[None], qd[None], vd[None], np.zeros((1, 3)))[0]
     np.testing.assert_allclose(step, tau, rtol=1e-12)
 
 
@@ -128,10 +128,10 @@ def test_controller_errors(puma):
     with pytest.raises(ConfigurationError, match=r"scheduler must have .gains\(e, edot\)"):
         ComputedTorqueController(puma, scheduler=object())
     with pytest.raises(InputError, match=r"q must have shape \(3,\) for one state or \(B, 3\)"):
-        classical_ctc(puma).torque(
+        classical_ctc(puma).evaluate(
             0.0, np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
         )
     with pytest.raises(InputError, match="v must be finite"):
-        classical_ctc(puma).torque(
+        classical_ctc(puma).evaluate(
             0.0, np.zeros(3), [0, np.nan, 0], np.zeros(3), np.zeros(3), np.zeros(3)
         )

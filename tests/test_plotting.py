@@ -19,14 +19,14 @@ class RampScheduler:
 @pytest.fixture(scope="module")
 def runs(puma):
     traj = PaperTrajectory()
-    a = simulate(puma, classical_ctc(puma, name="CTC"), traj, 0.5, 1e-3, quiet=True)
+    a = simulate(puma, classical_ctc(puma, name="CTC"), traj, 0.5, 1e-3, progress=False)
     b = simulate(
         puma,
         ComputedTorqueController(puma, scheduler=RampScheduler(), name="FLC"),
         traj,
         0.5,
         1e-3,
-        quiet=True,
+        progress=False,
     )
     return {"CTC": a, "FLC": b}
 

@@ -4,6 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from puma_fuzzy import Controller
 from puma_fuzzy.control.controllers import classical_ctc
 from puma_fuzzy.errors import ConfigurationError, DivergenceError, InputError
 from puma_fuzzy.sim.disturbances import MeasurementNoise, SinusoidDisturbance, StepDisturbance
@@ -23,7 +24,7 @@ def analytic_error(t, e0, ed0):
 
 def test_exact_model_rk4_continuous_matches_analytic_error(puma):
     res = simulate(
-        puma, classical_ctc(puma), PaperTrajectory(), 2.0, 1e-3, integrator="rk4", quiet=True
+        puma, classical_ctc(puma), PaperTrajectory(), 2.0, 1e-3, integrator="rk4", progress=False
     )
     e0 = np.deg2rad([3.0, 6.0, 9.0])  # q_d(0) - q(0) with q(0) = 0
     ed0 = np.deg2rad([18.0, 8.0, 5.0])  # v_d(0) - 0
@@ -41,7 +42,7 @@ def _final_gap(puma, dt, integrator, control):
         dt,
         integrator=integrator,
         control=control,
-        quiet=True,
+        progress=False,
     )
     ref = analytic_error(res.t, res.e[0], res.edot[0])
     return np.abs(res.e - ref).max()
@@ -78,7 +79,7 @@ def test_log_rows_are_consistent(puma):
     """a[k] is the plant's forward dynamics at (q_k, v_k, tau_k + d_k); Euler update holds."""
     dist = SinusoidDisturbance(amplitude=[1.0, 2.0, 0.5], frequency=2.0)
     res = simulate(
-        puma, classical_ctc(puma), PaperTrajectory(), 0.05, 1e-3, disturbance=dist, quiet=True
+        puma, classical_ctc(puma), PaperTrajectory(), 0.05, 1e-3, disturbance=dist, progress=False
     )
     data = puma.model.createData()
     for k in (0, 17, 50):
@@ -106,7 +107,7 @@ def test_step_disturbance_steady_state_error(puma):
         q0=qd,
         disturbance=StepDisturbance(d, t_start=0.5),
         integrator="rk4",
-        quiet=True,
+        progress=False,
     )
     q_end = res.q[-1]
     data = puma.model.createData()
@@ -117,12 +118,12 @@ def test_step_disturbance_steady_state_error(puma):
 
 
 def test_same_seed_same_bits_and_noise_changes_run(puma):
-    kw = dict(noise=MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=7), quiet=True)
+    kw = dict(noise=MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=7), progress=False)
     a = simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.2, 1e-3, **kw)
     b = simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.2, 1e-3, **kw)
     for name in ("q", "v", "a", "tau", "e"):
         assert np.array_equal(getattr(a, name), getattr(b, name))
-    c = simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.2, 1e-3, quiet=True)
+    c = simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.2, 1e-3, progress=False)
     assert not np.array_equal(a.tau, c.tau)
 
 
@@ -136,7 +137,7 @@ def test_zoh_holds_torque_between_updates(puma):
         control="zoh",
         control_dt=5e-3,
         integrator="rk4",
-        quiet=True,
+        progress=False,
     )
     tau = res.tau[:-1].reshape(20, 5, 3)
     assert np.array_equal(tau, np.repeat(tau[:, :1], 5, axis=1))
@@ -146,7 +147,7 @@ def test_zoh_holds_torque_between_updates(puma):
 def test_divergence_names_time_joint_and_keeps_partial_result(puma):
     wild = classical_ctc(puma, Kp=1e7, Kv=1e4)  # Euler at dt = 10 ms is unstable here
     with pytest.raises(DivergenceError, match=r"diverged at t=[0-9.]+ s: joint \d") as info:
-        simulate(puma, wild, PaperTrajectory(), 5.0, 1e-2, quiet=True)
+        simulate(puma, wild, PaperTrajectory(), 5.0, 1e-2, progress=False)
     err = info.value
     assert 0 < err.time < 5.0 and 0 <= err.joint < 3
     part = err.result
@@ -181,11 +182,11 @@ def test_bad_arguments(puma):
 
 
 def test_progress_bar_only_when_long(puma, monkeypatch, capsys):
-    sim_mod = importlib.import_module("puma_fuzzy.sim.simulate")  # the module, not the function
+    sim_mod = importlib.import_module("puma_fuzzy.sim.batch")  # where the threshold lives
     monkeypatch.setattr(sim_mod, "_PROGRESS_SECONDS", 0.0)
     simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.01, 1e-3)
     assert "simulate CTC" in capsys.readouterr().err
-    simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.01, 1e-3, quiet=True)
+    simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.01, 1e-3, progress=False)
     assert capsys.readouterr().err == ""
 
 
@@ -195,28 +196,33 @@ def test_fuzzy_divergence_is_a_divergence_error_not_a_scheduler_error(puma):
 
     wild = fuzzy_ctc(puma, paper_scheduler(3, Kp_min=1e6, Kp_max=1e7, Kv_min=1e3, Kv_max=1e4))
     with pytest.raises(DivergenceError, match="diverged at t=") as info:
-        simulate(puma, wild, PaperTrajectory(), 5.0, 1e-2, quiet=True)
+        simulate(puma, wild, PaperTrajectory(), 5.0, 1e-2, progress=False)
     assert np.isfinite(info.value.result.q).all()
 
 
 def test_other_errors_inside_the_loop_pass_through(puma):
-    class Boom:
-        name = "boom"
-        n_joints = 3
+    class Boom(Controller):
+        calls = 0
 
-        def stepper(self):
-            calls = []
-
-            def law(q, v, qd, vd, ad):
-                calls.append(1)
-                if len(calls) > 5:
-                    raise RuntimeError("controller hardware fault")
-                return np.zeros(3), np.zeros(3), np.zeros(3)
-
-            return law
+        def torque(self, t, q, v, q_d, v_d, a_d):
+            self.calls += 1
+            if self.calls > 5:
+                raise RuntimeError("controller hardware fault")
+            return np.zeros_like(q)
 
     with pytest.raises(RuntimeError, match="controller hardware fault"):
-        simulate(puma, Boom(), PaperTrajectory(), 1.0, 1e-3, quiet=True)
+        simulate(puma, Boom(puma), PaperTrajectory(), 1.0, 1e-3, progress=False)
+
+
+def test_a_controller_must_subclass_the_base(puma):
+    class Duck:
+        n_joints = 3
+
+        def torque(self, t, q, v, q_d, v_d, a_d):
+            return np.zeros_like(q)
+
+    with pytest.raises(ConfigurationError, match="controller must be a puma_fuzzy.Controller"):
+        simulate(puma, Duck(), PaperTrajectory(), 1.0, 1e-3, progress=False)
 
 
 def test_controller_joint_count_must_match_plant(puma, ur5):

@@ -502,7 +502,7 @@ def test_cli_animate_writes_the_standalone_page(puma, tmp_path, capsys):
         puma_fuzzy.PaperTrajectory(),
         t_final=0.5,
         dt=1e-3,
-        quiet=True,
+        progress=False,
     )
     saved = result.save(tmp_path / "run.npz")
     out = tmp_path / "run.html"

@@ -18,21 +18,21 @@ N m/rad and N m s/rad.
 Optional saturation clips each torque to ``[-tau_limit, tau_limit]`` (``"urdf"``: the
 robot's effort limits).
 
-Every controller has ``torque(t, q, v, q_d, v_d, a_d) -> (tau, Kp, Kv)`` for one state (n,)
-or a batch (B, n) (numpy broadcasting over the leading axis), and an unchecked one-state
-fast path ``stepper()`` for the simulator's inner loop.
+Both are :class:`~puma_fuzzy.contracts.Controller` subclasses: ``torque(t, q, v, q_d, v_d,
+a_d) -> tau`` on (B, n) arrays, evaluated on ``self.model`` (the controller's model of each
+row, bound by the simulator), the same code for one plant and for a batch. Gains may be per
+row ((B, n): one candidate per batch row).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .._validation import per_joint, state_array
-from ..errors import ConfigurationError
+from .._validation import finite_array, per_joint
+from ..contracts import Controller
+from ..errors import ConfigurationError, InputError
 
 __all__ = [
     "ComputedTorqueController",
@@ -43,93 +43,37 @@ __all__ = [
     "fuzzy_ctc",
     "max_gain_ctc",
     "pd_gravity",
+    "per_row_parameter",
     "scheduler_gain_bounds",
 ]
 
 PAPER_KP = 300.0  # 1/s^2, the paper's classical Kp = diag(300, 300, 300)
 PAPER_KV = 35.0  # 1/s, the paper's classical Kv = diag(35, 35, 35)
 
-Stepper = Callable[
-    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    tuple[np.ndarray, np.ndarray, np.ndarray],
-]
 
-
-def _torque_limit(robot: Any, torque_limit: Any) -> np.ndarray | None:
-    n = robot.nv
-    if torque_limit is None:
-        return None
-    if isinstance(torque_limit, str):
-        if torque_limit != "urdf":
-            raise ConfigurationError(
-                f"torque_limit must be None, 'urdf' or N m per joint; got {torque_limit!r}"
-            )
-        lim = np.asarray(robot.tau_max, dtype=np.float64).copy()
-    else:
-        arr = np.asarray(torque_limit, dtype=np.float64)
-        if arr.ndim == 0:
-            arr = np.full(n, float(arr))
-        if arr.shape != (n,):
-            raise ConfigurationError(
-                f"torque_limit must be a scalar or one value per joint ({n},) in N m; got shape "
+def per_row_parameter(name: str, value: Any, n: int, *, positive: bool = True) -> np.ndarray:
+    """A gain given as scalar, (n,) per joint or (B, n) per row -> read-only (n,) or (B, n)."""
+    arr = finite_array(name, value)
+    if arr.ndim == 2:
+        if arr.shape[1] != n or arr.shape[0] < 1:
+            raise InputError(
+                f"{name} must be a scalar, ({n},) per joint or (B, {n}) per row; got shape "
                 f"{arr.shape}"
             )
-        lim = arr.copy()
-    if np.isnan(lim).any() or not (lim > 0).all():
-        raise ConfigurationError(
-            f"torque limits must be > 0 N m (inf for none); got {lim.tolist()}"
-        )
-    if np.isinf(lim).all():
-        return None
-    lim.flags.writeable = False
-    return lim
-
-
-def _check_scheduler(scheduler: Any, n: int) -> None:
-    if not hasattr(scheduler, "gains") or not callable(scheduler.gains):
-        raise ConfigurationError(
-            f"scheduler must have .gains(e, edot) -> (Kp, Kv); got {scheduler!r}"
-        )
-    m = getattr(scheduler, "n_joints", None)
-    if m is not None and int(m) != n:
-        raise ConfigurationError(
-            f"scheduler has {m} joints but the controller's robot has {n}; build the scheduler "
-            f"with n_joints={n}"
-        )
-
-
-def _freeze_gains_and_limit(controller: Any) -> None:
-    """Check Kp, Kv (> 0, scalar or per joint), store them read-only, resolve the torque limit.
-
-    For the frozen controller dataclasses, from their ``__post_init__``.
-    """
-    n = controller.robot.nv
-    for name in ("Kp", "Kv"):
-        k = per_joint(name, getattr(controller, name), n, positive=True)
-        k.flags.writeable = False
-        object.__setattr__(controller, name, k)
-    limit = _torque_limit(controller.robot, controller.torque_limit)
-    object.__setattr__(controller, "tau_limit", limit)
+        out = arr.copy()
+        if positive and not (out > 0).all():
+            raise InputError(f"{name} must be > 0 everywhere; got min {out.min()!r}")
+    else:
+        out = per_joint(name, value, n, positive=positive)
+    out.flags.writeable = False
+    return out
 
 
 def scheduler_gain_bounds(scheduler: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Largest (Kp, Kv) the scheduler can output, per joint (1/s^2, 1/s).
+    """Largest (Kp, Kv) the scheduler outputs, per joint (1/s^2, 1/s).
 
-    Uses the scheduler's declared bounds (``kp_max``/``kv_max`` or ``kp_range``/``kv_range``)
-    when present; otherwise the maximum of ``gains`` over a grid of errors.
+    Evaluated on a grid of errors (rad, rad/s) wide enough to saturate any normalisation.
     """
-    for hi_p, hi_v in (("kp_max", "kv_max"), ("Kp_max", "Kv_max")):
-        if hasattr(scheduler, hi_p) and hasattr(scheduler, hi_v):
-            return (
-                per_joint("Kp max", getattr(scheduler, hi_p), n),
-                per_joint("Kv max", getattr(scheduler, hi_v), n),
-            )
-    for rp, rv in (("kp_range", "kv_range"), ("kp_bounds", "kv_bounds")):
-        if hasattr(scheduler, rp) and hasattr(scheduler, rv):
-            kp = np.asarray(getattr(scheduler, rp), dtype=float)
-            kv = np.asarray(getattr(scheduler, rv), dtype=float)
-            return per_joint("Kp max", kp.max(axis=-1), n), per_joint("Kv max", kv.max(axis=-1), n)
-    # Fall back: probe over a grid of errors (rad, rad/s) wide enough to saturate any normalisation.
     g = np.concatenate([-np.logspace(-6, 3, 60)[::-1], [0.0], np.logspace(-6, 3, 60)])
     E, Ed = np.meshgrid(g, g)
     e = np.repeat(E.reshape(-1, 1), n, axis=1)
@@ -138,127 +82,100 @@ def scheduler_gain_bounds(scheduler: Any, n: int) -> tuple[np.ndarray, np.ndarra
     return np.asarray(Kp).max(axis=0), np.asarray(Kv).max(axis=0)
 
 
-@dataclass(frozen=True, eq=False)
-class ComputedTorqueController:
-    """CTC on ``robot`` (the controller's model), fixed gains or a gain ``scheduler``.
+class ComputedTorqueController(Controller):
+    r"""CTC on the controller's model, fixed gains or a gain ``scheduler``.
+
+    .. math::
+        \tau = \hat M(q)\,(\ddot q_d + K_v \dot e + K_p e) + \hat C\dot q + \hat G
+        [+ \hat F(\dot q)]
 
     Args:
         robot: the model the controller believes in.
-        Kp, Kv: fixed diagonal gains (1/s^2, 1/s), scalar or per joint; ignored with a scheduler.
-        scheduler: object with ``gains(e, edot) -> (Kp, Kv)``, evaluated at every control step.
+        Kp, Kv: fixed diagonal gains (1/s^2, 1/s): scalar, (n,) or (B, n) per row; ignored
+            with a scheduler.
+        scheduler: a :class:`~puma_fuzzy.contracts.GainScheduler`, evaluated at every
+            control step.
         friction_compensation: add the model's friction F(v) to the torque.
         torque_limit: None, ``"urdf"`` (robot.tau_max) or N m per joint.
         name: label used in tables and plots.
+        kp_scale, kv_scale: optional factors on the gains (scheduled or fixed), (n,) or (B, n).
 
     """
 
-    robot: Any
-    Kp: Any = PAPER_KP
-    Kv: Any = PAPER_KV
-    scheduler: Any = None
-    friction_compensation: bool = True
-    torque_limit: Any = None
-    name: str = "CTC"
-    tau_limit: np.ndarray | None = field(init=False, repr=False)
+    row_parameters = ("Kp", "Kv", "scheduler", "kp_scale", "kv_scale")
 
-    def __post_init__(self) -> None:
-        if self.scheduler is not None:
-            _check_scheduler(self.scheduler, self.robot.nv)
-        _freeze_gains_and_limit(self)
+    def __init__(
+        self,
+        robot: Any,
+        Kp: Any = PAPER_KP,
+        Kv: Any = PAPER_KV,
+        scheduler: Any = None,
+        friction_compensation: bool = True,
+        torque_limit: Any = None,
+        name: str = "CTC",
+        *,
+        kp_scale: Any = None,
+        kv_scale: Any = None,
+    ):
+        super().__init__(robot, torque_limit=torque_limit, name=name)
+        n = self.n_joints
+        self.Kp = per_row_parameter("Kp", Kp, n)
+        self.Kv = per_row_parameter("Kv", Kv, n)
+        self.scheduler = scheduler
+        self.friction_compensation = bool(friction_compensation)
+        self.kp_scale = None if kp_scale is None else per_row_parameter("kp_scale", kp_scale, n)
+        self.kv_scale = None if kv_scale is None else per_row_parameter("kv_scale", kv_scale, n)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        if scheduler is not None:
+            if not callable(getattr(scheduler, "gains", None)):
+                raise ConfigurationError(
+                    f"scheduler must have .gains(e, edot) -> (Kp, Kv); got {scheduler!r}"
+                )
+            m = getattr(scheduler, "n_joints", n)
+            if int(m) != n:
+                raise ConfigurationError(
+                    f"scheduler has {m} joints but the controller's robot has {n}; build the "
+                    f"scheduler with n_joints={n}"
+                )
+        self.validate()
 
-    @property
-    def n_joints(self) -> int:
-        """Number of joints of the controller's model."""
-        return int(self.robot.nv)
+    def validate(self) -> None:
+        """Per-row Kp/Kv need fixed gains (a scheduler's gains are scaled by kp/kv_scale)."""
+        if self.scheduler is not None and (self.Kp.ndim == 2 or self.Kv.ndim == 2):
+            raise ConfigurationError(
+                "Kp/Kv per row apply to fixed-gain controllers; this controller has a "
+                "scheduler. Use kp_scale/kv_scale to scale the scheduled gains per row"
+            )
 
     def gains(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(Kp, Kv) for errors of shape (n,) or (B, n)."""
+        """(Kp, Kv) for errors (B, n): the scheduler's (or the fixed gains), times the scales."""
         if self.scheduler is None:
-            shape = np.shape(e)
-            return np.broadcast_to(self.Kp, shape).copy(), np.broadcast_to(self.Kv, shape).copy()
-        Kp, Kv = self.scheduler.gains(e, edot)
-        return np.asarray(Kp, dtype=np.float64), np.asarray(Kv, dtype=np.float64)
+            Kp, Kv = self.Kp, self.Kv
+        else:
+            Kp, Kv = self.scheduler.gains(e, edot)
+        if self.kp_scale is not None:
+            Kp = self.kp_scale * Kp
+        if self.kv_scale is not None:
+            Kv = self.kv_scale * Kv
+        return Kp, Kv
 
-    def torque(
-        self, t: float, q: Any, v: Any, q_d: Any, v_d: Any, a_d: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Evaluate the law (validated) for one state (n,) or a batch (B, n) -> (tau, Kp, Kv).
-
-        ``t`` (s) is accepted for a uniform interface; the law does not depend on it.
-        """
-        n = self.n_joints
-        q, v, q_d, v_d, a_d = (
-            state_array(name, x, n)
-            for name, x in (("q", q), ("v", v), ("q_d", q_d), ("v_d", v_d), ("a_d", a_d))
-        )
-        if q.ndim == 1 and v.ndim == 1 and q_d.ndim == 1 and v_d.ndim == 1 and a_d.ndim == 1:
-            return self.stepper()(q, v, q_d, v_d, a_d)
-        q, v, q_d, v_d, a_d = np.broadcast_arrays(q, v, q_d, v_d, a_d)
-        e, ed = q_d - q, v_d - v
+    def torque(self, t, q, v, q_d, v_d, a_d):  # noqa: D102 - documented in the class
+        e = q_d - q
+        ed = v_d - v
         Kp, Kv = self.gains(e, ed)
+        self._last = (Kp, Kv)
         a_cmd = a_d + Kv * ed + Kp * e
-        tau = np.asarray(
-            self.robot.inverse_dynamics(q, v, a_cmd, friction=self.friction_compensation)
-        )
-        if self.tau_limit is not None:
-            tau = np.clip(tau, -self.tau_limit, self.tau_limit)
-        return tau, Kp, Kv
+        model = self.model_for(q.shape[0])
+        return model.inverse_dynamics(q, v, a_cmd, friction=self.friction_compensation)
 
-    def stepper(self) -> Stepper:
-        """Unchecked one-state law ``f(q, v, q_d, v_d, a_d) -> (tau, Kp, Kv)`` for inner loops."""
-        rnea = self.robot._rnea
-        fric = self.robot._friction
-        lim = self.tau_limit
-        clip = np.clip
-        comp = bool(self.friction_compensation)
-        if self.scheduler is None:
-            Kp, Kv = self.Kp.copy(), self.Kv.copy()
-
-            def law(q, v, qd, vd, ad):
-                tau = rnea(q, v, ad + Kv * (vd - v) + Kp * (qd - q))
-                if comp:
-                    tau = tau + fric(v)
-                if lim is not None:
-                    tau = clip(tau, -lim, lim)
-                return tau, Kp, Kv
-
-            return law
-        command = getattr(self.scheduler, "_command1", None)
-        if command is not None:  # one fused kernel: errors, gains and the command a_cmd
-
-            def fused_law(q, v, qd, vd, ad):
-                a_cmd, Kp, Kv = command(q, v, qd, vd, ad)
-                tau = rnea(q, v, a_cmd)
-                if comp:
-                    tau = tau + fric(v)
-                if lim is not None:
-                    tau = clip(tau, -lim, lim)
-                return tau, Kp, Kv
-
-            return fused_law
-        sched = getattr(self.scheduler, "_gains1", None) or self.scheduler.gains
-
-        def fuzzy_law(q, v, qd, vd, ad):
-            e = qd - q
-            ed = vd - v
-            Kp, Kv = sched(e, ed)
-            tau = rnea(q, v, ad + Kv * ed + Kp * e)
-            if comp:
-                tau = tau + fric(v)
-            if lim is not None:
-                tau = clip(tau, -lim, lim)
-            return tau, Kp, Kv
-
-        return fuzzy_law
+    def logged_gains(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(Kp, Kv) of the last torque call."""
+        return self._last
 
     def describe(self) -> dict[str, Any]:
-        """Return the settings as a JSON-ready dict (for result metadata)."""
-        d: dict[str, Any] = {
-            "type": "ctc",
-            "name": self.name,
-            "friction_compensation": bool(self.friction_compensation),
-            "torque_limit": None if self.tau_limit is None else self.tau_limit.tolist(),
-        }
+        """Settings as a JSON-ready dict (for result metadata)."""
+        d = super().describe()
+        d.update(type="ctc", friction_compensation=self.friction_compensation)
         if self.scheduler is None:
             d.update(Kp=self.Kp.tolist(), Kv=self.Kv.tolist())
         else:
@@ -266,76 +183,49 @@ class ComputedTorqueController:
         return d
 
 
-@dataclass(frozen=True, eq=False)
-class PDGravityController:
-    """PD plus gravity compensation on ``robot``: tau = Kp e + Kv e' + G(q) [+ F(v)].
+class PDGravityController(Controller):
+    r"""PD plus gravity compensation: :math:`\tau = K_p e + K_v \dot e + \hat G(q) [+ \hat F]`.
 
-    Kp (N m/rad) and Kv (N m s/rad) are scalars or per joint.
+    Kp (N m/rad) and Kv (N m s/rad): scalar, (n,) or (B, n) per row.
     """
 
-    robot: Any
-    Kp: Any
-    Kv: Any
-    friction_compensation: bool = False
-    torque_limit: Any = None
-    name: str = "PD+G"
-    tau_limit: np.ndarray | None = field(init=False, repr=False)
+    row_parameters = ("Kp", "Kv")
 
-    def __post_init__(self) -> None:
-        _freeze_gains_and_limit(self)
+    def __init__(
+        self,
+        robot: Any,
+        Kp: Any,
+        Kv: Any,
+        friction_compensation: bool = False,
+        torque_limit: Any = None,
+        name: str = "PD+G",
+    ):
+        super().__init__(robot, torque_limit=torque_limit, name=name)
+        self.Kp = per_row_parameter("Kp", Kp, self.n_joints)
+        self.Kv = per_row_parameter("Kv", Kv, self.n_joints)
+        self.friction_compensation = bool(friction_compensation)
 
-    @property
-    def n_joints(self) -> int:
-        """Number of joints of the controller's model."""
-        return int(self.robot.nv)
-
-    def torque(
-        self, t: float, q: Any, v: Any, q_d: Any, v_d: Any, a_d: Any
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Evaluate the law (validated) for one state or a batch -> (tau, Kp, Kv); a_d unused."""
-        n = self.n_joints
-        q, v, q_d, v_d, a_d = (
-            state_array(name, x, n)
-            for name, x in (("q", q), ("v", v), ("q_d", q_d), ("v_d", v_d), ("a_d", a_d))
-        )
-        q, v, q_d, v_d = np.broadcast_arrays(q, v, q_d, v_d)
-        tau = self.Kp * (q_d - q) + self.Kv * (v_d - v) + np.asarray(self.robot.gravity(q))
+    def torque(self, t, q, v, q_d, v_d, a_d):  # noqa: D102 - documented in the class
+        model = self.model_for(q.shape[0])
+        tau = self.Kp * (q_d - q) + self.Kv * (v_d - v) + model.gravity(q)
         if self.friction_compensation:
-            tau = tau + np.asarray(self.robot.friction(v))
-        if self.tau_limit is not None:
-            tau = np.clip(tau, -self.tau_limit, self.tau_limit)
-        shape = tau.shape
-        return tau, np.broadcast_to(self.Kp, shape).copy(), np.broadcast_to(self.Kv, shape).copy()
+            tau = tau + model.friction(v)
+        return tau
 
-    def stepper(self) -> Stepper:
-        """Unchecked one-state law for inner loops."""
-        rnea = self.robot._rnea
-        fric = self.robot._friction
-        zero = np.zeros(self.n_joints)
-        Kp, Kv = self.Kp.copy(), self.Kv.copy()
-        lim = self.tau_limit
-        comp = bool(self.friction_compensation)
-
-        def law(q, v, qd, vd, ad):
-            tau = Kp * (qd - q) + Kv * (vd - v) + rnea(q, zero, zero)
-            if comp:
-                tau = tau + fric(v)
-            if lim is not None:
-                tau = np.clip(tau, -lim, lim)
-            return tau, Kp, Kv
-
-        return law
+    def logged_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fixed (Kp, Kv)."""
+        return self.Kp, self.Kv
 
     def describe(self) -> dict[str, Any]:
-        """Return the settings as a JSON-ready dict."""
-        return {
-            "type": "pd_gravity",
-            "name": self.name,
-            "Kp": self.Kp.tolist(),
-            "Kv": self.Kv.tolist(),
-            "friction_compensation": bool(self.friction_compensation),
-            "torque_limit": None if self.tau_limit is None else self.tau_limit.tolist(),
-        }
+        """Settings as a JSON-ready dict."""
+        d = super().describe()
+        d.update(
+            type="pd_gravity",
+            Kp=self.Kp.tolist(),
+            Kv=self.Kv.tolist(),
+            friction_compensation=self.friction_compensation,
+        )
+        return d
 
 
 def classical_ctc(
@@ -348,10 +238,7 @@ def classical_ctc(
 def _default_scheduler(n: int) -> Any:
     from .scheduler import paper_scheduler
 
-    try:
-        return paper_scheduler(n_joints=n)
-    except TypeError:
-        return paper_scheduler()
+    return paper_scheduler(n_joints=n)
 
 
 def fuzzy_ctc(

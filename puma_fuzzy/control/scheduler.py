@@ -40,6 +40,35 @@ KP_BOUNDS_DEFAULT = (300.0, 1200.0)  # 1/s^2
 KV_BOUNDS_DEFAULT = (35.0, 70.0)  # 1/s
 
 _F64 = np.dtype(np.float64)
+_PARALLEL = [True]  # False in forked batch workers: see serial_kernels_only()
+
+
+def serial_kernels_only() -> None:
+    """Use the serial scheduler kernels from now on in this process.
+
+    For forked batch workers: numba's OpenMP layer terminates a forked child that launches a
+    parallel kernel when the parent already used one. The kernels are elementwise, so the
+    numbers do not change.
+    """
+    _PARALLEL[0] = False
+
+
+def _parameter(name: str, value: Any, n: int) -> np.ndarray:
+    """Scalar or (n,) -> (n,); (B, n) kept (per-row parameters); FuzzyError otherwise."""
+    try:
+        arr = np.asarray(value, dtype=np.float64) if not isinstance(value, str) else None
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.ndim == 2 and arr.shape[1] == n and arr.shape[0] >= 1:
+        if not np.isfinite(arr).all():
+            raise FuzzyError(f"{name} must be finite; got {arr.tolist()}")
+        return arr.copy()
+    try:
+        return per_joint(name, value, n)
+    except InputError as exc:
+        raise FuzzyError(f"{exc}; per-row parameters have shape (B, {n})") from exc
+
+
 _INPUTS = {"e": 0, "edot": 1, "both": 2}
 _MAPS = {"magnitude": 0, "linear": 1}
 
@@ -107,10 +136,7 @@ class FuzzyGainScheduler:
             ("Kv_min", Kv_min),
             ("Kv_max", Kv_max),
         ):
-            try:
-                arr = per_joint(name, value, n)
-            except InputError as exc:
-                raise FuzzyError(str(exc)) from exc
+            arr = _parameter(name, value, n)
             if not (arr > 0).all():
                 fix = "scale factors map errors onto [-1, 1]" if name[0] == "G" else "gains"
                 raise FuzzyError(f"{name} must be > 0 for every joint ({fix}); got {arr.tolist()}")
@@ -123,6 +149,14 @@ class FuzzyGainScheduler:
                 raise FuzzyError(
                     f"{g}_min > {g}_max at joint {j} ({lo[j]} > {hi[j]}); swap the bounds"
                 )
+        rows = {a.shape[0] for a in arrays.values() if a.ndim == 2}
+        if len(rows) > 1:
+            raise FuzzyError(
+                f"per-row parameters must all have the same number of rows B; got {sorted(rows)}"
+            )
+        #: B when the parameters are per row ((B, n): one candidate per batch row), else None
+        self.n_rows = rows.pop() if rows else None
+        self._init_args = (kp_system, kv_system, kp_inputs, kv_inputs, mapping, tabulate)
         self.G1, self.G2 = arrays["G1"], arrays["G2"]
         self.Kp_min, self.Kp_max = arrays["Kp_min"], arrays["Kp_max"]
         self.Kv_min, self.Kv_max = arrays["Kv_min"], arrays["Kv_max"]
@@ -169,17 +203,12 @@ class FuzzyGainScheduler:
             *ranges[0],
             *ranges[1],
         ]
-        P = np.concatenate(
-            [
-                self.G1,
-                self.G2,
-                self.Kp_min,
-                self.Kp_max,
-                self.Kv_min,
-                self.Kv_max,
-                np.asarray(trailer, dtype=np.float64),
-            ]
-        )
+        if self.n_rows is None:
+            blocks = [self.G1, self.G2, self.Kp_min, self.Kp_max, self.Kv_min, self.Kv_max]
+        else:  # per-row: the kernel returns r in [0, 1]; gains() scales inputs and outputs
+            one, zero = np.ones(n), np.zeros(n)
+            blocks = [one, one, zero, one, zero, one]
+        P = np.concatenate([*blocks, np.asarray(trailer, dtype=np.float64)])
         Fp, Ip, Fv, Iv = kp_system._F, kp_system._I, kv_system._F, kv_system._I
         self.tabulate = bool(tabulate)
         if not tabulate:  # same F (the table is appended after the general data)
@@ -233,8 +262,10 @@ class FuzzyGainScheduler:
         shape = e.shape
         if shape != edot.shape or len(shape) not in (1, 2) or shape[-1] != n:
             self._shape_error(e, edot)
+        if self.n_rows is not None:
+            return self._row_gains(e, edot)
         out = np.empty((2, *shape))
-        if e.size >= PARALLEL_THRESHOLD:
+        if e.size >= PARALLEL_THRESHOLD and _PARALLEL[0]:
             code = K.schedule_parallel(self._Fa, self._Ia, e, edot, out, _n_chunks())
         else:
             code = K.schedule_serial(self._Fa, self._Ia, e, edot, out)
@@ -243,6 +274,55 @@ class FuzzyGainScheduler:
         return out[0], out[1]
 
     __call__ = gains
+
+    def _row_gains(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-row parameters: K = K_min + (K_max - K_min) r(sat(G1 e)), r from the kernel.
+
+        The kernel runs with G = 1, K_min = 0, K_max = 1 on the scaled inputs, so every row gets
+        bitwise the gains a scheduler with that row's parameters alone computes.
+        """
+        if e.ndim != 2 or e.shape[0] != self.n_rows:
+            raise InputError(
+                f"this scheduler has parameters for B={self.n_rows} rows; e must have shape "
+                f"({self.n_rows}, {self.n_joints}); got {e.shape}"
+            )
+        es = np.ascontiguousarray(self.G1 * e)
+        ds = np.ascontiguousarray(self.G2 * edot)
+        r = np.empty((2, *e.shape))
+        if e.size >= PARALLEL_THRESHOLD and _PARALLEL[0]:
+            code = K.schedule_parallel(self._Fa, self._Ia, es, ds, r, _n_chunks())
+        else:
+            code = K.schedule_serial(self._Fa, self._Ia, es, ds, r)
+        if code >= 0:
+            self._raise(code % 4, e, edot, code // 4)
+        Kp = self.Kp_min + (self.Kp_max - self.Kp_min) * r[0]
+        Kv = self.Kv_min + (self.Kv_max - self.Kv_min) * r[1]
+        return Kp, Kv
+
+    def rows(self, lo: int, hi: int) -> FuzzyGainScheduler:
+        """The scheduler of rows lo..hi-1 (itself when the parameters are shared)."""
+        if self.n_rows is None:
+            return self
+        kp_system, kv_system, kp_inputs, kv_inputs, mapping, tabulate = self._init_args
+
+        def cut(x: np.ndarray) -> np.ndarray:
+            return x[lo:hi] if x.ndim == 2 else x
+
+        return FuzzyGainScheduler(
+            kp_system,
+            kv_system,
+            kp_inputs=kp_inputs,
+            kv_inputs=kv_inputs,
+            mapping=mapping,
+            n_joints=self.n_joints,
+            G1=cut(self.G1),
+            G2=cut(self.G2),
+            Kp_min=cut(self.Kp_min),
+            Kp_max=cut(self.Kp_max),
+            Kv_min=cut(self.Kv_min),
+            Kv_max=cut(self.Kv_max),
+            tabulate=tabulate,
+        )
 
     def _gains1(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unchecked :meth:`gains` for ONE state: e, edot float64 C-contiguous (n,).

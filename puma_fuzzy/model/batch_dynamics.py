@@ -269,7 +269,7 @@ class BatchDynamics:
         q = rng.uniform(-1, 1, (self._Bp, self.n))
         v = rng.uniform(-1, 1, (self._Bp, self.n))
         tau = rng.uniform(-1, 1, (self._Bp, self.n))
-        got = self._run("aba", q, v, tau).copy()
+        got = self.run_unchecked("aba", q, v, tau).copy()
         ok = True
         for g, (model, data) in enumerate(zip(self._groups, self._datas, strict=True)):
             s = slice(g * self.group_size, (g + 1) * self.group_size)
@@ -286,7 +286,9 @@ class BatchDynamics:
         return ok
 
     # ---- evaluation ----------------------------------------------------------------
-    def _run(self, which: str, x0: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    def run_unchecked(
+        self, which: str, x0: np.ndarray, x1: np.ndarray, x2: np.ndarray
+    ) -> np.ndarray:
         """Unchecked: copy (B, n) inputs into the buffers, evaluate, return the output view."""
         B = x0.shape[0]  # self.B, or the padded count for the self-check
         q, v, w = self._in
@@ -326,12 +328,12 @@ class BatchDynamics:
     def aba(self, q: Any, v: Any, tau: Any) -> np.ndarray:
         """Accelerations (B, n) in rad/s^2 from torques ``tau`` (B, n) in N m (no friction)."""
         q, v, tau = self._check(("q", q), ("v", v), ("tau", tau))
-        return self._run("aba", q, v, tau).copy()
+        return self.run_unchecked("aba", q, v, tau).copy()
 
     def rnea(self, q: Any, v: Any, a: Any) -> np.ndarray:
         """Torques (B, n) in N m: M(q) a + C(q, v) v + G(q) per plant (no friction)."""
         q, v, a = self._check(("q", q), ("v", v), ("a", a))
-        return self._run("rnea", q, v, a).copy()
+        return self.run_unchecked("rnea", q, v, a).copy()
 
     def __repr__(self) -> str:
         return (

@@ -13,7 +13,7 @@ from ..errors import ConfigurationError, InputError
 from .metrics import Metrics
 from .result import SimulationResult
 
-__all__ = ["BatchInterrupted", "BatchResult", "METRIC_NAMES", "SIGNALS"]
+__all__ = ["BatchInterrupted", "BatchResult", "METRIC_NAMES", "SIGNALS", "SimulationInterrupted"]
 
 SIGNALS = ("q", "v", "a", "tau", "Kp", "Kv")  # per-plant signals that can be logged
 METRIC_NAMES = (
@@ -30,13 +30,25 @@ METRIC_NAMES = (
 )
 
 
-class BatchInterrupted(KeyboardInterrupt):
-    """Ctrl-C during :func:`simulate_batch`; ``.result`` holds every step computed before it."""
+class SimulationInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a simulation; ``.result`` holds every step computed before it."""
+
+    def __init__(self, result: Any):
+        t_end = float(result.t[-1]) if len(result.t) else 0.0
+        super().__init__(
+            f"simulation interrupted at t={t_end:.6g} s; the partial result is in .result"
+        )
+        self.result = result
+
+
+class BatchInterrupted(SimulationInterrupted):
+    """Ctrl-C during :func:`~puma_fuzzy.simulate_batch`; ``.result`` is the partial BatchResult."""
 
     def __init__(self, result: BatchResult):
-        super().__init__(
+        KeyboardInterrupt.__init__(
+            self,
             f"batch simulation interrupted at t={result.t_end:.6g} s after "
-            f"{result.n_steps} steps; the partial result is in .result"
+            f"{result.n_steps} steps; the partial result is in .result",
         )
         self.result = result
 
@@ -183,5 +195,3 @@ class BatchResult:
         """Bytes held by the logged arrays."""
         arrays = [self.t, self.q_d, self.v_d, self.a_d, self.tau_ext, *self.signals.values()]
         return int(sum(a.nbytes for a in arrays))
-
-

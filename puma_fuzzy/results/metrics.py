@@ -26,6 +26,9 @@ __all__ = [
     "DEFAULT_BAND",
     "DEFAULT_TRANSIENT",
     "Metrics",
+    "MetricsAccumulator",
+    "check_metric_settings",
+    "default_transient",
     "compute_metrics",
     "iae",
     "itae",
@@ -129,44 +132,162 @@ class Metrics:
         }
 
 
+def default_transient(t: np.ndarray) -> float:
+    """Start of the "after the transient" window on the grid ``t`` (s).
+
+    1 s after the start, or half the run when it is shorter; moved back to the last sample
+    but one when fewer than 2 samples would follow (short runs get a window too).
+    """
+    t0 = float(t[0])
+    target = t0 + min(DEFAULT_TRANSIENT, 0.5 * (float(t[-1]) - t0))
+    if int((t >= target).sum()) >= 2:
+        return target
+    return float(t[max(0, t.size - 2)])
+
+
+def check_metric_settings(band: Any, transient: float, t: np.ndarray, n: int) -> np.ndarray:
+    """Validate the settling band (rad, > 0) and the transient start (s) for the grid ``t``."""
+    b = per_joint("band", band, n, positive=True)
+    try:
+        ok = bool(np.isfinite(transient) and t[0] <= transient < t[-1])
+    except TypeError:
+        ok = False
+    if not ok:
+        raise ConfigurationError(
+            f"transient must lie in [{t[0]:g}, {t[-1]:g}) s, the run's time span; got {transient!r}"
+        )
+    if int((t >= transient).sum()) < 2:
+        raise ConfigurationError(
+            f"transient={transient!r} s leaves fewer than 2 samples; choose an earlier time"
+        )
+    return b
+
+
 def compute_metrics(
-    result: Any, band: Any = DEFAULT_BAND, transient: float = DEFAULT_TRANSIENT
+    result: Any, band: Any = DEFAULT_BAND, transient: float | None = None
 ) -> Metrics:
-    """Compute :class:`Metrics` of a :class:`~puma_fuzzy.result.SimulationResult`.
+    """Compute :class:`Metrics` of a :class:`~puma_fuzzy.results.result.SimulationResult`.
+
+    The same implementation as the streaming metrics of a batch run
+    (:class:`MetricsAccumulator`, fed here with the whole run as one chunk).
 
     Args:
         result: the run (needs ``t``, ``e``, ``tau``).
         band: settling band (rad), scalar or per joint.
-        transient: start (s) of the "after the transient" window.
+        transient: start (s) of the "after the transient" window; default 1 s, or half the
+            run when it is shorter (:func:`default_transient`).
 
     Raises:
+        InputError: a result with fewer than 2 samples.
         ConfigurationError: ``transient`` outside the run, or a non-positive band.
 
     """
     t, e, tau = result.t, result.e, result.tau
+    if t.size < 2:
+        raise InputError(
+            f"metrics need a run of at least 2 samples; this result has {t.size} (a run "
+            "interrupted or diverged at its start?)"
+        )
     n = e.shape[1]
-    b = per_joint("band", band, n, positive=True)
-    if not (np.isfinite(transient) and t[0] <= transient < t[-1]):
-        raise ConfigurationError(
-            f"transient must lie in [{t[0]:g}, {t[-1]:g}) s, the run's time span; got {transient!r}"
-        )
-    after = t >= transient
-    if after.sum() < 2:
-        raise ConfigurationError(
-            f"transient={transient!r} s leaves fewer than 2 samples; choose an earlier time"
-        )
-    ta, ea = t[after], e[after]
-    return Metrics(
-        rms_error=rms(t, e),
-        max_error=np.abs(e).max(axis=0),
-        rms_error_after=rms(ta, ea),
-        max_error_after=np.abs(ea).max(axis=0),
-        iae=iae(t, e),
-        itae=itae(t, e),
-        settling_time=settling_time(t, e, b),
-        peak_torque=np.abs(tau).max(axis=0),
-        rms_torque=rms(t, tau),
-        torque_variation=total_variation(tau),
-        band=b,
-        transient=float(transient),
-    )
+    if transient is None:
+        transient = default_transient(t)
+    b = check_metric_settings(band, transient, t, n)
+    acc = MetricsAccumulator(1, n, b, float(transient), float(t[0]))
+    acc.update(t, e[:, None, :], tau[:, None, :], True)
+    out = acc.finish()
+    return Metrics(**{k: v[0] for k, v in out.items()}, band=b, transient=float(transient))
+
+
+class MetricsAccumulator:
+    """Full-rate metrics of :func:`~puma_fuzzy.metrics.compute_metrics`, fed chunk by chunk.
+
+    Chunks overlap by one sample (the last of one is the first of the next); integrals use the
+    trapezoid rule on the actual grid, so the sum over chunks is the integral over the run.
+    """
+
+    def __init__(self, B: int, n: int, band: np.ndarray, transient: float, t0: float):
+        z = lambda: np.zeros((B, n))  # noqa: E731
+        self.band = band
+        self.transient = transient
+        self.t0 = t0
+        self.t_after0 = None
+        self.t_last = t0
+        self.e2, self.e2a, self.ae, self.tae, self.tau2 = z(), z(), z(), z(), z()
+        self.emax, self.emaxa, self.taumax, self.tv = z(), z(), z(), z()
+        self.n_after = 0
+        self.found = np.zeros((B, n), bool)
+        self.k_t0, self.k_t1, self.m0, self.m1 = z(), z(), z(), z()
+        self.last_abs = None
+
+    def update(self, t: np.ndarray, e: np.ndarray, tau: np.ndarray, first: bool) -> None:
+        """Add samples t (C,), e and tau (C, B, n); the first sample repeats the last one fed."""
+        ae = np.abs(e)
+        at = np.abs(tau)
+        if t.size >= 2:
+            # trapezoid rule as one weighted sum per signal: int f dt = sum_k w_k f_k with
+            # w_0 = (t_1 - t_0)/2, w_k = (t_{k+1} - t_{k-1})/2, w_last = (t_last - t_prev)/2
+            # (the same integral as np.trapezoid, with fewer passes over the chunk)
+            h = np.diff(t)
+            w = np.empty_like(t)
+            w[0] = h[0] / 2
+            w[-1] = h[-1] / 2
+            w[1:-1] = (h[:-1] + h[1:]) / 2
+            # (no BLAS: its summation order depends on the batch layout, and results must not
+            # depend on how plants are split between workers)
+            wc = w[:, None, None]
+            self.e2 += (wc * (e * e)).sum(axis=0)
+            self.ae += (wc * ae).sum(axis=0)
+            self.tae += ((w * t)[:, None, None] * ae).sum(axis=0)
+            self.tau2 += (wc * (tau * tau)).sum(axis=0)
+            self.tv += np.abs(np.diff(tau, axis=0)).sum(axis=0)
+            # settling: last sample outside the band, candidates 0..C-2 (C-1 is the next
+            # chunk's first sample, or the run's end, handled in finish())
+            out = ae[:-1] > self.band
+            anyout = out.any(axis=0)
+            if anyout.any():
+                last = out.shape[0] - 1 - np.argmax(out[::-1], axis=0)
+                b_idx, j_idx = np.nonzero(anyout)
+                k = last[b_idx, j_idx]
+                self.found[b_idx, j_idx] = True
+                self.k_t0[b_idx, j_idx] = t[k]
+                self.k_t1[b_idx, j_idx] = t[k + 1]
+                self.m0[b_idx, j_idx] = ae[k, b_idx, j_idx]
+                self.m1[b_idx, j_idx] = ae[k + 1, b_idx, j_idx]
+        np.maximum(self.emax, ae.max(axis=0), out=self.emax)
+        np.maximum(self.taumax, at.max(axis=0), out=self.taumax)
+        after = t >= self.transient
+        if after.any():
+            i0 = int(np.argmax(after))
+            ta = t[i0:]
+            if self.t_after0 is None:
+                self.t_after0 = float(ta[0])
+            if ta.size >= 2:
+                self.e2a += np.trapezoid(e[i0:] ** 2, ta, axis=0)
+            np.maximum(self.emaxa, ae[i0:].max(axis=0), out=self.emaxa)
+            self.n_after += ta.size - (0 if first or i0 > 0 else 1)
+        self.t_last = float(t[-1])
+        self.last_abs = ae[-1]
+
+    def finish(self) -> dict[str, np.ndarray]:
+        span = self.t_last - self.t0
+        nan = np.full_like(self.e2, np.nan)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            settle = np.where(self.found, 0.0, self.t0)
+            frac = np.where(self.m0 != self.m1, (self.m0 - self.band) / (self.m0 - self.m1), 1.0)
+            settle = np.where(self.found, self.k_t0 + frac * (self.k_t1 - self.k_t0), settle)
+            if self.last_abs is not None:
+                settle = np.where(self.last_abs > self.band, np.inf, settle)
+            has_after = self.n_after >= 2 and self.t_after0 is not None
+            span_a = (self.t_last - self.t_after0) if has_after else np.nan
+            return {
+                "rms_error": np.sqrt(self.e2 / span) if span > 0 else nan,
+                "max_error": self.emax.copy(),
+                "rms_error_after": np.sqrt(self.e2a / span_a) if has_after else nan,
+                "max_error_after": self.emaxa.copy() if has_after else nan,
+                "iae": self.ae.copy(),
+                "itae": self.tae.copy(),
+                "settling_time": settle,
+                "peak_torque": self.taumax.copy(),
+                "rms_torque": np.sqrt(self.tau2 / span) if span > 0 else nan,
+                "torque_variation": self.tv.copy(),
+            }

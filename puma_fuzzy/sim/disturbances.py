@@ -10,7 +10,7 @@ so identical inputs give identical results bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,7 +149,13 @@ class MeasurementNoise:
     """Zero-mean Gaussian noise on the measured state: ``q_m = q + n_q``, ``v_m = v + n_v``.
 
     ``std_q`` (rad) and ``std_v`` (rad/s) are scalars or per joint. One sample is drawn per
-    control update from ``numpy.random.default_rng(seed)``: same seed, same noise.
+    control update. The stream: update c of a plant takes ``g.standard_normal((2, n))``
+    (row 0 scaled by std_q, row 1 by std_v) from its generator ``g``, in update order, so the
+    numbers do not depend on how the run is chunked. In :func:`~puma_fuzzy.simulate` and for
+    ``noise=[...]`` (one per plant) in a batch, ``g = numpy.random.default_rng(seed)``; one
+    ``MeasurementNoise`` shared by a batch gives plant i the generator of
+    ``SeedSequence(seed, spawn_key=(i,))``: its own stream, independent of B and of the worker
+    that runs it (:meth:`for_plant` is that noise for plant i alone).
     """
 
     std_q: Any = 0.0
@@ -164,11 +170,83 @@ class MeasurementNoise:
                     f"{name} must be >= 0 (a standard deviation); got {arr.tolist()}"
                 )
 
+    def for_plant(self, i: int) -> MeasurementNoise:
+        """The noise plant ``i`` gets when this noise is shared by a batch."""
+        seed = self.seed if self.seed is not None else np.random.SeedSequence().entropy
+        return _PlantNoise(self.std_q, self.std_v, seed, int(i))
+
+    def generator(self) -> np.random.Generator:
+        """The seeded generator of this noise's stream."""
+        return np.random.default_rng(self.seed)
+
+    def streams(self, n_plants: int, n_joints: int) -> NoiseStreams:
+        """Noise of B plants sharing this noise (plant i: :meth:`for_plant` ``(i)``)."""
+        shared = (
+            self
+            if self.seed is not None
+            else MeasurementNoise(self.std_q, self.std_v, int(np.random.SeedSequence().entropy))
+        )
+        return NoiseStreams([shared.for_plant(i) for i in range(n_plants)], n_joints)
+
     def sample(self, count: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Return (noise_q, noise_v), each (count, n), drawn from the seeded generator."""
-        sq = per_joint("std_q", self.std_q, n, nonnegative=True)
-        sv = per_joint("std_v", self.std_v, n, nonnegative=True)
-        rng = np.random.default_rng(self.seed)
-        nq = rng.standard_normal((count, n)) * sq
-        nv = rng.standard_normal((count, n)) * sv
+        """Return (noise_q, noise_v) of the first ``count`` updates, each (count, n)."""
+        x = NoiseStreams([self], n)
+        pairs = [x.next() for _ in range(count)]
+        nq = np.array([p[0][0] for p in pairs]).reshape(count, n)
+        nv = np.array([p[1][0] for p in pairs]).reshape(count, n)
         return nq, nv
+
+
+@dataclass(frozen=True)
+class _PlantNoise(MeasurementNoise):
+    """Plant ``plant`` of a batch sharing one MeasurementNoise (its spawned stream)."""
+
+    plant: int = 0
+
+    def generator(self) -> np.random.Generator:
+        """Generator of ``SeedSequence(seed, spawn_key=(plant,))``."""
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.plant,)))
+
+
+class NoiseStreams:
+    """The noise of B plants (one :class:`MeasurementNoise` each), drawn in blocks.
+
+    :meth:`next` returns the (dq, dv) of the next control update, each (B, n).
+    """
+
+    BLOCK = 128  # control updates drawn per generator call
+
+    def __init__(self, noises: Sequence[MeasurementNoise], n_joints: int):
+        self.noises = list(noises)
+        n = int(n_joints)
+        self.n_joints = n
+        self.n_rows = len(self.noises)
+        self.std = np.stack(
+            [
+                np.stack(
+                    [
+                        per_joint("std_q", m.std_q, n, nonnegative=True),
+                        per_joint("std_v", m.std_v, n, nonnegative=True),
+                    ]
+                )
+                for m in self.noises
+            ]
+        )  # (B, 2, n)
+        self._gens = [m.generator() for m in self.noises]
+        self._buf = np.empty((0, self.n_rows, 2, n))
+        self._pos = 0
+
+    def rows(self, lo: int, hi: int) -> NoiseStreams:
+        """Streams of plants lo..hi-1 (fresh generators, same numbers)."""
+        return NoiseStreams(self.noises[lo:hi], self.n_joints)
+
+    def next(self) -> tuple[np.ndarray, np.ndarray]:
+        """(dq, dv) of the next control update, each (B, n) (rad, rad/s)."""
+        if self._pos == self._buf.shape[0]:
+            m = self.BLOCK
+            raw = np.stack([g.standard_normal((m, 2, self.n_joints)) for g in self._gens], axis=1)
+            self._buf = raw * self.std  # (m, B, 2, n)
+            self._pos = 0
+        x = self._buf[self._pos]
+        self._pos += 1
+        return x[:, 0], x[:, 1]

@@ -128,7 +128,7 @@ class Scenario:
             v0=self.v0,
             disturbance=self.disturbance,
             noise=self.noise,
-            quiet=quiet,
+            progress=False if quiet else None,
             meta={"scenario": self.name},
         )
 

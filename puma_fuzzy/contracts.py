@@ -1,0 +1,335 @@
+r"""The contracts between the pieces of a closed loop, in one place.
+
+Every piece works on B rows at once (B plants, or B candidates of a study); a single run is
+B = 1. Arrays are float64 of shape (B, n), SI units (rad, rad/s, rad/s^2, N m, s).
+
+- :class:`Dynamics`: joint-space dynamics of B models (each row its own parameters, or one
+  model shared by all rows): forward and inverse dynamics with friction, gravity, friction.
+  The plant of a simulation is a ``Dynamics``; so is the model a controller believes in.
+- :class:`Controller`: the base class a user subclasses. Override :meth:`Controller.torque`;
+  the simulator calls :meth:`Controller.command` (``torque`` plus the optional saturation).
+- :class:`GainScheduler`: ``gains(e, edot) -> (Kp, Kv)``, possibly with per-row parameters.
+- :class:`Reference`, :class:`Disturbance`: functions of time on the simulation grid.
+- :class:`NoiseSource`: measurement noise, one reproducible stream per plant.
+
+Per-row parameters: an object whose parameters have a leading axis of B rows (one candidate
+per row) reports ``n_rows = B`` (``None`` when it applies to any number of rows) and returns
+the sub-object of rows ``lo:hi`` from ``rows(lo, hi)``; the worker pool slices controllers,
+schedulers, plants and noise streams with it, together with the states.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import ConfigurationError
+
+__all__ = [
+    "Controller",
+    "Disturbance",
+    "Dynamics",
+    "GainScheduler",
+    "NoiseSource",
+    "Reference",
+    "check_rows",
+]
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    r"""Dynamics of B models: :math:`\tau = M(q)\ddot q + C(q,\dot q)\dot q + G(q) + F(\dot q)`."""
+
+    n_rows: int | None  # B, or None when one shared model serves any number of rows
+    n_joints: int
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Accelerations (B, n), rad/s^2, friction of each model included."""
+        ...
+
+    def inverse_dynamics(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, friction: bool = True
+    ) -> np.ndarray:
+        """Torques (B, n), N m: M a + C v + G (+ F(v))."""
+        ...
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """G(q), (B, n), N m."""
+        ...
+
+    def friction(self, v: np.ndarray) -> np.ndarray:
+        """F(v), (B, n), N m."""
+        ...
+
+    def rows(self, lo: int, hi: int) -> Dynamics:
+        """The models of rows lo..hi-1."""
+        ...
+
+
+@runtime_checkable
+class GainScheduler(Protocol):
+    """Diagonal CTC gains from the tracking error: ``gains(e, edot) -> (Kp, Kv)`` (1/s^2, 1/s)."""
+
+    n_joints: int
+    n_rows: int | None
+
+    def gains(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gains of the shape of ``e``, (n,) or (B, n)."""
+        ...
+
+    def rows(self, lo: int, hi: int) -> GainScheduler:
+        """The scheduler of rows lo..hi-1 (itself when it has no per-row parameters)."""
+        ...
+
+
+@runtime_checkable
+class Reference(Protocol):
+    """Desired motion ``r(t) -> (q_d, v_d, a_d)``; t of shape (T,) gives three (T, n) arrays."""
+
+    n_joints: int
+
+    def __call__(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reference at ``t`` (s): rad, rad/s, rad/s^2."""
+        ...
+
+
+@runtime_checkable
+class Disturbance(Protocol):
+    """External joint torque ``d(t)`` (N m), added to the commanded torque at the plant."""
+
+    def __call__(self, t: Any) -> Any:
+        """Torque at ``t`` (s), (n,) or (T, n) for t of shape (T,)."""
+        ...
+
+
+@runtime_checkable
+class NoiseSource(Protocol):
+    """Measurement noise on q and v, one reproducible stream per plant (see MeasurementNoise)."""
+
+    def streams(self, n_plants: int, n_joints: int) -> Any:
+        """The noise of plants 0..B-1: an object with ``draw(m) -> (dq, dv)`` of (m, B, n)."""
+        ...
+
+
+def check_rows(what: str, obj: Any, B: int) -> None:
+    """Raise ConfigurationError when ``obj`` carries per-row parameters for other than B rows."""
+    m = getattr(obj, "n_rows", None)
+    if m is not None and int(m) != B:
+        raise ConfigurationError(
+            f"{what} carries parameters for {m} rows but the run has B={B}; give one parameter "
+            f"row per plant ({B}) or parameters shared by all rows"
+        )
+
+
+class Controller:
+    r"""Base class of the controllers: subclass it and override :meth:`torque`.
+
+    ``torque(t, q, v, q_d, v_d, a_d)`` receives float64 arrays of shape (B, n) (B = 1 in
+    :func:`~puma_fuzzy.simulate`) and returns the joint torque (B, n) in N m. The controller's
+    model is ``self.robot`` (a :class:`~puma_fuzzy.model.robot.Robot`, possibly different from
+    the plant); in a run the simulator binds the model of each row to ``self.model`` (a
+    :class:`Dynamics`: the same robot for all rows, or each plant's own), so a law written
+    with ``self.model.inverse_dynamics(q, v, a)`` and ``self.model.gravity(q)`` runs unchanged
+    for one plant and for ten thousand.
+
+    Args:
+        robot: the model the controller believes in.
+        torque_limit: None, ``"urdf"`` (``robot.tau_max``) or N m per joint: :meth:`command`
+            clips the torque to [-limit, limit].
+        name: label used in tables and plots.
+
+    Per-row parameters: list the names of array attributes with a leading axis of B rows in
+    ``row_parameters``; :meth:`rows` slices them (and calls ``rows`` on attributes that have
+    one, such as a scheduler), so the worker pool can split the rows between processes.
+    Optional gain logging: override :meth:`logged_gains`.
+    """
+
+    row_parameters: tuple[str, ...] = ()
+
+    def __init__(self, robot: Any, *, torque_limit: Any = None, name: str | None = None):
+        self.robot = robot
+        self.name = type(self).__name__ if name is None else str(name)
+        self.tau_limit = _torque_limit(robot, torque_limit)
+        self.model: Any = None  # bound by bind(); see model_for()
+
+    # ---- the law ------------------------------------------------------------------------
+    def torque(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+    ) -> np.ndarray:
+        """Joint torque (B, n), N m, for states and references of shape (B, n) at time t (s)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} must override torque(self, t, q, v, q_d, v_d, a_d) -> tau"
+        )
+
+    def command(
+        self,
+        t: float,
+        q: np.ndarray,
+        v: np.ndarray,
+        q_d: np.ndarray,
+        v_d: np.ndarray,
+        a_d: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`torque`, clipped to the torque limit when there is one (what the plant gets)."""
+        tau = self.torque(t, q, v, q_d, v_d, a_d)
+        if self.tau_limit is not None:
+            tau = np.clip(tau, -self.tau_limit, self.tau_limit)
+        return tau
+
+    def evaluate(
+        self, t: float, q: Any, v: Any, q_d: Any, v_d: Any, a_d: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Checked :meth:`command` for one state (n,) or a batch (B, n) -> (tau, Kp, Kv).
+
+        For use outside a simulation (the simulator calls :meth:`command` directly). Gains are
+        NaN when the controller does not log them.
+
+        Raises:
+            InputError: wrong shapes or non-finite values.
+
+        """
+        from ._validation import state_array
+
+        n = self.n_joints
+        arrays = [
+            state_array(name, x, n)
+            for name, x in (("q", q), ("v", v), ("q_d", q_d), ("v_d", v_d), ("a_d", a_d))
+        ]
+        one = all(a.ndim == 1 for a in arrays)
+        rows = np.broadcast_arrays(*[np.atleast_2d(a) for a in arrays])
+        X = [np.ascontiguousarray(a, dtype=np.float64) for a in rows]
+        tau = np.asarray(self.command(float(t), *X), dtype=np.float64)
+        g = self.logged_gains()
+        nan = np.full(tau.shape, np.nan)
+        Kp, Kv = (nan, nan) if g is None else (np.broadcast_to(g[0], tau.shape).copy(),
+                                               np.broadcast_to(g[1], tau.shape).copy())
+        if one:
+            return tau[0], Kp[0], Kv[0]
+        return tau, Kp, Kv
+
+    def logged_gains(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(Kp, Kv) used by the last :meth:`torque` call, (B, n), for the log; None: not logged."""
+        return None
+
+    # ---- rows and models ------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        """Number of joints of the controller's model."""
+        return int(self.robot.nv)
+
+    @property
+    def n_rows(self) -> int | None:
+        """B when the controller carries per-row parameters, else None."""
+        for name in self.row_parameters:
+            value = getattr(self, name)
+            m = getattr(value, "n_rows", None) if hasattr(value, "rows") else None
+            if m is not None:
+                return int(m)
+            if isinstance(value, np.ndarray) and value.ndim == 2:
+                return int(value.shape[0])
+        return None
+
+    def rows(self, lo: int, hi: int) -> Controller:
+        """A copy restricted to rows lo..hi-1 of its per-row parameters and bound model."""
+        out = copy.copy(self)
+        for name in self.row_parameters:
+            value = getattr(self, name)
+            if hasattr(value, "rows"):
+                setattr(out, name, value.rows(lo, hi))
+            elif isinstance(value, np.ndarray) and value.ndim == 2:
+                setattr(out, name, value[lo:hi])
+        if self.model is not None:
+            out.model = self.model.rows(lo, hi)
+        return out
+
+    def with_rows(self, **params: np.ndarray) -> Controller:
+        """A copy with per-row values (B, n) for some of its ``row_parameters``.
+
+        Raises:
+            ConfigurationError: a name that is not one of this controller's row parameters.
+
+        """
+        out = copy.copy(self)
+        for name, value in params.items():
+            if name not in self.row_parameters:
+                raise ConfigurationError(
+                    f"{type(self).__name__} has no per-row parameter {name!r}; its row "
+                    f"parameters are {list(self.row_parameters)}"
+                )
+            setattr(out, name, np.asarray(value, dtype=np.float64))
+        out.validate()
+        return out
+
+    def validate(self) -> None:
+        """Check the parameters together (override; called after :meth:`with_rows`)."""
+
+    def bind(self, model: Any) -> Controller:
+        """A copy whose ``self.model`` is ``model`` (a :class:`Dynamics` for the run's rows)."""
+        out = copy.copy(self)
+        out.model = model
+        return out
+
+    def model_for(self, B: int) -> Any:
+        """``self.model`` if bound, else (outside a simulation) this robot's dynamics for B rows."""
+        if self.model is None:
+            from .model.dynamics import RobotDynamics
+
+            self.model = RobotDynamics.shared(self.robot)
+        return self.model
+
+    def describe(self) -> dict[str, Any]:
+        """Settings as a JSON-ready dict (stored in result metadata)."""
+        return {
+            "type": type(self).__name__,
+            "name": self.name,
+            "torque_limit": None if self.tau_limit is None else self.tau_limit.tolist(),
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(name={self.name!r}, robot={getattr(self.robot, 'name', '?')!r})"
+        )
+
+
+def _torque_limit(robot: Any, torque_limit: Any) -> np.ndarray | None:
+    """None, "urdf" or N m per joint -> a read-only (n,) array of limits, or None (no limit)."""
+    if torque_limit is None:
+        return None
+    n = int(robot.nv)
+    if isinstance(torque_limit, str):
+        if torque_limit != "urdf":
+            raise ConfigurationError(
+                f"torque_limit must be None, 'urdf' or N m per joint; got {torque_limit!r}"
+            )
+        lim = np.asarray(robot.tau_max, dtype=np.float64).copy()
+    else:
+        try:
+            arr = np.asarray(torque_limit, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(
+                f"torque_limit must be None, 'urdf' or N m per joint; got {torque_limit!r}"
+            ) from exc
+        if arr.ndim == 0:
+            arr = np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise ConfigurationError(
+                f"torque_limit must be a scalar or one value per joint ({n},) in N m; got shape "
+                f"{arr.shape}"
+            )
+        lim = arr.copy()
+    if np.isnan(lim).any() or not (lim > 0).all():
+        raise ConfigurationError(
+            f"torque limits must be > 0 N m (inf for none); got {lim.tolist()}"
+        )
+    if np.isinf(lim).all():
+        return None
+    lim.flags.writeable = False
+    return lim

@@ -1,0 +1,134 @@
+r"""Joint-space dynamics of B models for the simulation core (the :class:`Dynamics` contract).
+
+.. math::
+    \ddot q = M(q)^{-1}\big(\tau - C(q,\dot q)\dot q - G(q) - F(\dot q)\big),\qquad
+    \tau = M(q)\ddot q + C(q,\dot q)\dot q + G(q) + F(\dot q)
+
+M, C, G from Pinocchio (ABA and RNEA), F the toolkit's friction
+(:mod:`~puma_fuzzy.model.friction`). Rows are plants: either one model shared by any number
+of rows (:meth:`RobotDynamics.shared`) or one model per row (:meth:`RobotDynamics.per_row`,
+stacked Pinocchio models, :class:`~puma_fuzzy.model.batch_dynamics.BatchDynamics`). One row
+calls Pinocchio directly (the fast path of a single run); inputs are unchecked float64
+(B, n) arrays: the simulator validated them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ConfigurationError
+from .batch_dynamics import BatchDynamics
+from .friction import JointFriction
+
+__all__ = ["RobotDynamics"]
+
+
+class RobotDynamics:
+    """Dynamics of B rows built from :class:`~puma_fuzzy.model.robot.Robot` objects.
+
+    Use :meth:`shared` (one robot, any number of rows) or :meth:`per_row` (one robot per row).
+    ``options`` go to :class:`~puma_fuzzy.model.batch_dynamics.BatchDynamics` (method,
+    group_size, threads, convention).
+    """
+
+    def __init__(self, robots: Sequence[Any], *, shared: bool, **options: Any):
+        robots = list(robots)
+        if not robots:
+            raise ConfigurationError("dynamics need at least one robot (B >= 1); got none")
+        n = int(robots[0].nv)
+        for i, r in enumerate(robots):
+            if int(r.nv) != n:
+                raise ConfigurationError(
+                    f"model {i} has {r.nv} joints, model 0 has {n}; use one arm"
+                )
+        self.robots = robots
+        self.n_joints = n
+        self.n_rows: int | None = None if shared else len(robots)
+        self.options = dict(options)
+        options.setdefault("threads", 1)
+        self._options = options
+        self.friction = JointFriction.of(robots[:1] if shared else robots)
+        self._model = robots[0].model
+        self._data = self._model.createData()
+        self._zero = np.zeros(n)
+        self._batch: dict[int, BatchDynamics] = {}
+        self.name = str(getattr(robots[0], "name", "robot"))
+
+    @classmethod
+    def shared(cls, robot: Any, **options: Any) -> RobotDynamics:
+        """One model for every row (the controller's nominal model, or identical plants)."""
+        return cls([robot], shared=True, **options)
+
+    @classmethod
+    def per_row(cls, robots: Sequence[Any], **options: Any) -> RobotDynamics:
+        """Row i uses ``robots[i]`` (its own inertias and friction)."""
+        return cls(robots, shared=False, **options)
+
+    # ---- rows ---------------------------------------------------------------------------
+    def rows(self, lo: int, hi: int) -> RobotDynamics:
+        """Rows lo..hi-1 (itself when shared)."""
+        if self.n_rows is None:
+            return self
+        return RobotDynamics(self.robots[lo:hi], shared=False, **self.options)
+
+    def _stacked(self, B: int) -> BatchDynamics:
+        if self.n_rows is not None and B != self.n_rows:
+            raise ConfigurationError(f"these dynamics have {self.n_rows} rows; got {B}")
+        bd = self._batch.get(B)
+        if bd is None:
+            models = [r.model for r in self.robots] if self.n_rows else [self._model] * B
+            bd = BatchDynamics(models, **self._options)
+            self._batch[B] = bd
+        return bd
+
+    def describe(self) -> dict[str, Any]:
+        """Method and layout of the batch evaluation (for result metadata)."""
+        if not self._batch:
+            return {"method": "single", "group_size": 1}
+        bd = next(iter(self._batch.values()))
+        return {"method": bd.method, "group_size": bd.group_size}
+
+    # ---- the contract -----------------------------------------------------------------
+    def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        if q.shape[0] == 1:
+            return pin.aba(self._model, self._data, q[0], v[0], tau[0])[None, :]
+        return self._stacked(q.shape[0]).run_unchecked("aba", q, v, tau).copy()
+
+    def _rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        if q.shape[0] == 1:
+            return pin.rnea(self._model, self._data, q[0], v[0], a[0])[None, :]
+        return self._stacked(q.shape[0]).run_unchecked("rnea", q, v, a).copy()
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Accelerations (B, n), rad/s^2, under torques tau (B, n), N m, friction included."""
+        return self._aba(q, v, tau - self.friction(v))
+
+    def inverse_dynamics(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, friction: bool = True
+    ) -> np.ndarray:
+        """Torques (B, n), N m: M(q) a + C(q, v) v + G(q) (+ F(v))."""
+        tau = self._rnea(q, v, a)
+        return tau + self.friction(v) if friction else tau
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """G(q), (B, n), N m."""
+        z = np.zeros_like(q)
+        return self._rnea(q, z, z)
+
+    def __repr__(self) -> str:
+        rows = "shared" if self.n_rows is None else f"{self.n_rows} rows"
+        return f"RobotDynamics({self.name!r}, n={self.n_joints}, {rows})"
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_batch"] = {}
+        state.pop("_data")
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._data = self._model.createData()

@@ -1,0 +1,277 @@
+r"""The one closed-loop simulation core: B plants in lock step (a single run is B = 1).
+
+Plant b (a :class:`~puma_fuzzy.contracts.Dynamics` row: Pinocchio ABA on its own parameters,
+plus its friction) under the controller's torque and the disturbance:
+
+.. math::
+    \ddot q_b = M_b(q_b)^{-1}\big(\tau_b + \tau_{ext,b}(t) - C_b\dot q_b - G_b - F_b(\dot q_b)\big)
+
+Integrators, step dt, N steps:
+
+- ``"euler"``: semi-implicit (symplectic) Euler, :math:`v_{k+1} = v_k + dt\,a_k`,
+  :math:`q_{k+1} = q_k + dt\,v_{k+1}`; order 1.
+- ``"rk4"``: classical Runge-Kutta on (q, v); order 4. References and disturbances are
+  sampled on the half-step grid.
+
+Control: continuous (the controller runs at every integrator stage) or zero-order hold
+(every ``hold`` steps, the torque held in between). Measurement noise is drawn once per
+control update and held over the RK4 stages. Torque saturation is the controller's
+(:meth:`~puma_fuzzy.contracts.Controller.command`).
+
+Row k of the log is self-consistent: tau[k] and a[k] are evaluated at (q[k], v[k]). Metrics
+are accumulated at the full rate, in chunks of :data:`CHUNK` steps, whatever is logged.
+Divergence (a |q| or |v| at or beyond the limit, or non-finite) either stops the run
+(``"raise"``) or freezes that plant at its last good position, at rest (``"flag"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ..results.batch_result import METRIC_NAMES, SIGNALS
+from ..results.metrics import MetricsAccumulator
+
+__all__ = ["CHUNK", "Loop", "run_loop"]
+
+CHUNK = 100  # steps per chunk: metrics reduction, log copy, progress, Ctrl-C checks
+
+
+@dataclass(frozen=True, eq=False)
+class Loop:
+    """Everything one slice of rows needs to run (validated by the front ends).
+
+    Attributes:
+        plant: Dynamics of the B plants.
+        controller: the controller, bound to the controller's model of each row.
+        noise: NoiseStreams of the B plants, or None.
+        q0, v0: initial states (B, n), rad and rad/s.
+        t: step grid (N + 1,), s.
+        Qd, Vd, Ad: reference on the sampling grid (the step grid, or for RK4 the half-step
+            grid of 2N + 1 points), (G, n).
+        D: disturbance on the sampling grid, (G, n) shared or (G, B, n) per plant, N m.
+        N, dt, hold: steps, step (s), control period in steps.
+        rk4, continuous: integrator and control mode.
+        limit: divergence limit on |q| (rad) and |v| (rad/s).
+        on_divergence: "raise" or "flag".
+        log_idx: step indices logged (sorted); empty for metrics only.
+        signals: logged signal names (subset of SIGNALS).
+        band, transient: metric settings (rad per joint, s).
+
+    """
+
+    plant: Any
+    controller: Any
+    noise: Any
+    q0: np.ndarray
+    v0: np.ndarray
+    t: np.ndarray
+    Qd: np.ndarray
+    Vd: np.ndarray
+    Ad: np.ndarray
+    D: np.ndarray
+    N: int
+    dt: float
+    hold: int
+    rk4: bool
+    continuous: bool
+    limit: float
+    on_divergence: str
+    log_idx: np.ndarray
+    signals: tuple[str, ...]
+    band: np.ndarray
+    transient: float
+
+    @property
+    def n_rows(self) -> int:
+        """B."""
+        return int(self.q0.shape[0])
+
+    def rows(self, lo: int, hi: int) -> Loop:
+        """The loop of rows lo..hi-1 (plants, controller rows, noise streams, states)."""
+        return replace(
+            self,
+            plant=self.plant.rows(lo, hi),
+            controller=self.controller.rows(lo, hi),
+            noise=None if self.noise is None else self.noise.rows(lo, hi),
+            q0=self.q0[lo:hi],
+            v0=self.v0[lo:hi],
+            D=self.D if self.D.ndim == 2 else self.D[:, lo:hi],
+        )
+
+
+def run_loop(
+    loop: Loop, logs: dict[str, np.ndarray], tick: Any, stop: Any, *, catch_interrupt: bool
+) -> dict[str, Any]:
+    """Run ``loop``, writing the logged rows into ``logs`` (name -> (T_log, B, n) views).
+
+    ``tick(k)`` is called after each chunk with the last step done; ``stop[0]`` set to 1 by
+    another party (Ctrl-C in the parent, a worker that found a divergence) ends the run at the
+    next chunk boundary. Returns metrics (B, n) per name, divergence flags and times, the
+    number of rows computed, and whether the run was interrupted.
+    """
+    B = loop.n_rows
+    n = int(loop.q0.shape[1])
+    plant, ctrl, noise = loop.plant, loop.controller, loop.noise
+    t, Qd, Vd, Ad, D = loop.t, loop.Qd, loop.Vd, loop.Ad, loop.D
+    N, dt, hold, lim = loop.N, loop.dt, loop.hold, loop.limit
+    rk4, continuous = loop.rk4, loop.continuous
+    stride = 2 if rk4 else 1
+    h2, h6 = dt / 2, dt / 6
+    one = B == 1
+    log_idx = loop.log_idx
+    C = CHUNK
+    buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
+    bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
+    acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
+    diverged = np.zeros(B, bool)
+    t_div = np.full(B, np.inf)
+    st = {"written": 0, "flushed": -1, "chunk_start": 0}
+    divergence = None
+    interrupted = False
+    nan_gains = np.full((B, n), np.nan)
+
+    def ref(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if one:
+            return Qd[i : i + 1], Vd[i : i + 1], Ad[i : i + 1]
+        return (
+            np.broadcast_to(Qd[i], (B, n)),
+            np.broadcast_to(Vd[i], (B, n)),
+            np.broadcast_to(Ad[i], (B, n)),
+        )
+
+    def flush(k_last: int) -> None:
+        s0 = st["chunk_start"]
+        rows = k_last - s0 + 1
+        if k_last <= st["flushed"] or rows < 1:
+            return
+        first = st["flushed"] < 0
+        E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - bq[:rows]
+        acc.update(t[s0 : k_last + 1], E, btau[:rows], first)
+        if logs:
+            lo_ = s0 if first else s0 + 1
+            sel = log_idx[(log_idx >= lo_) & (log_idx <= k_last)]
+            if sel.size:
+                dst = np.searchsorted(log_idx, sel)
+                for name, arr in logs.items():
+                    arr[dst] = buf[name][sel - s0]
+        st["flushed"] = k_last
+        tick(k_last)
+
+    q = loop.q0.copy()
+    v = loop.v0.copy()
+    tau = Kp = Kv = None
+    dq = dv = None
+    k = 0
+    row = 0
+    try:
+        while True:
+            i = stride * k
+            if k % hold == 0:
+                qd, vd, ad = ref(i)
+                if noise is not None:
+                    dq, dv = noise.next()
+                    tau = ctrl.command(t[k], q + dq, v + dv, qd, vd, ad)
+                else:
+                    tau = ctrl.command(t[k], q, v, qd, vd, ad)
+                g = ctrl.logged_gains()
+                Kp, Kv = (nan_gains, nan_gains) if g is None else g
+            a = plant.forward_dynamics(q, v, tau + D[i])
+            bq[row] = q
+            bv[row] = v
+            ba[row] = a
+            btau[row] = tau
+            bkp[row] = Kp
+            bkv[row] = Kv
+            st["written"] = k + 1
+            if row == C or k == N:
+                flush(k)
+                for arr in buf.values():
+                    arr[0] = arr[row]
+                st["chunk_start"] = k
+                row = 0
+                if k < N and stop[0]:
+                    interrupted = True
+                    break
+            if k == N:
+                break
+            if rk4:
+                q2 = q + h2 * v
+                v2 = v + h2 * a
+                tau2 = tau
+                if continuous:
+                    qd, vd, ad = ref(i + 1)
+                    if noise is not None:
+                        tau2 = ctrl.command(t[k] + h2, q2 + dq, v2 + dv, qd, vd, ad)
+                    else:
+                        tau2 = ctrl.command(t[k] + h2, q2, v2, qd, vd, ad)
+                a2 = plant.forward_dynamics(q2, v2, tau2 + D[i + 1])
+                q3 = q + h2 * v2
+                v3 = v + h2 * a2
+                tau3 = tau
+                if continuous:
+                    if noise is not None:
+                        tau3 = ctrl.command(t[k] + h2, q3 + dq, v3 + dv, qd, vd, ad)
+                    else:
+                        tau3 = ctrl.command(t[k] + h2, q3, v3, qd, vd, ad)
+                a3 = plant.forward_dynamics(q3, v3, tau3 + D[i + 1])
+                q4 = q + dt * v3
+                v4 = v + dt * a3
+                tau4 = tau
+                if continuous:
+                    qd, vd, ad = ref(i + 2)
+                    if noise is not None:
+                        tau4 = ctrl.command(t[k + 1], q4 + dq, v4 + dv, qd, vd, ad)
+                    else:
+                        tau4 = ctrl.command(t[k + 1], q4, v4, qd, vd, ad)
+                a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2])
+                qn = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+                vn = v + h6 * (a + 2.0 * a2 + 2.0 * a3 + a4)
+            else:
+                vn = v + dt * a
+                qn = q + dt * vn
+            if not (np.abs(qn).max() < lim and np.abs(vn).max() < lim):
+                bad = ~((np.abs(qn) < lim).all(axis=1) & (np.abs(vn) < lim).all(axis=1))
+                new = bad & ~diverged
+                if loop.on_divergence == "raise" and new.any():
+                    b = int(np.flatnonzero(new)[0])
+                    x = np.concatenate([qn[b], vn[b]])
+                    j = int(np.flatnonzero(~(np.abs(x) < lim))[0])
+                    divergence = {
+                        "plant": b,
+                        "time": float(t[k + 1]),
+                        "joint": j % n,
+                        "which": "position" if j < n else "velocity",
+                        "q": float(qn[b, j % n]),
+                        "v": float(vn[b, j % n]),
+                    }
+                    stop[0] = 1  # tell the other workers
+                    break
+                diverged |= bad
+                t_div[new] = t[k + 1]
+            if diverged.any():  # frozen plants keep their last good position, at rest
+                qn[diverged] = q[diverged]
+                vn[diverged] = 0.0
+            q, v = qn, vn
+            k += 1
+            row += 1
+    except KeyboardInterrupt:
+        if not catch_interrupt:
+            raise
+        interrupted = True
+    if st["written"] >= 1:
+        flush(st["written"] - 1)
+    if st["written"] >= 2:
+        metrics = acc.finish()
+    else:
+        metrics = {key: np.full((B, n), np.nan) for key in METRIC_NAMES}
+    return {
+        "metrics": metrics,
+        "diverged": diverged,
+        "t_div": t_div,
+        "written": st["written"],
+        "interrupted": interrupted,
+        "divergence": divergence,
+    }
