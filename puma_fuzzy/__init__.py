@@ -119,6 +119,9 @@ __all__ = [
     # closed-loop simulation, controllers, scenarios, comparison
     "CONTROLLERS",
     "CallableDisturbance",
+    "Controller",
+    "SimulationInterrupted",
+    "contracts",
     "CallableTrajectory",
     "Comparison",
     "ComputedTorqueController",

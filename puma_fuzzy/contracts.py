@@ -64,7 +64,7 @@ class Dynamics(Protocol):
         ...
 
     def rows(self, lo: int, hi: int) -> Dynamics:
-        """The models of rows lo..hi-1."""
+        """Return the models of rows lo..hi-1."""
         ...
 
 
@@ -80,7 +80,7 @@ class GainScheduler(Protocol):
         ...
 
     def rows(self, lo: int, hi: int) -> GainScheduler:
-        """The scheduler of rows lo..hi-1 (itself when it has no per-row parameters)."""
+        """Return the scheduler of rows lo..hi-1 (itself when it has no per-row parameters)."""
         ...
 
 
@@ -91,7 +91,7 @@ class Reference(Protocol):
     n_joints: int
 
     def __call__(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Reference at ``t`` (s): rad, rad/s, rad/s^2."""
+        """Return the reference at ``t`` (s): rad, rad/s, rad/s^2."""
         ...
 
 
@@ -109,7 +109,7 @@ class NoiseSource(Protocol):
     """Measurement noise on q and v, one reproducible stream per plant (see MeasurementNoise)."""
 
     def streams(self, n_plants: int, n_joints: int) -> Any:
-        """The noise of plants 0..B-1: an object with ``draw(m) -> (dq, dv)`` of (m, B, n)."""
+        """Return the noise of plants 0..B-1 (an object whose ``next()`` gives (dq, dv))."""
         ...
 
 
@@ -144,6 +144,7 @@ class Controller:
     ``row_parameters``; :meth:`rows` slices them (and calls ``rows`` on attributes that have
     one, such as a scheduler), so the worker pool can split the rows between processes.
     Optional gain logging: override :meth:`logged_gains`.
+
     """
 
     row_parameters: tuple[str, ...] = ()
@@ -187,7 +188,7 @@ class Controller:
     def evaluate(
         self, t: float, q: Any, v: Any, q_d: Any, v_d: Any, a_d: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Checked :meth:`command` for one state (n,) or a batch (B, n) -> (tau, Kp, Kv).
+        """Evaluate a checked :meth:`command` for one state (n,) or a batch (B, n) -> (tau, Kp, Kv).
 
         For use outside a simulation (the simulator calls :meth:`command` directly). Gains are
         NaN when the controller does not log them.
@@ -209,8 +210,11 @@ class Controller:
         tau = np.asarray(self.command(float(t), *X), dtype=np.float64)
         g = self.logged_gains()
         nan = np.full(tau.shape, np.nan)
-        Kp, Kv = (nan, nan) if g is None else (np.broadcast_to(g[0], tau.shape).copy(),
-                                               np.broadcast_to(g[1], tau.shape).copy())
+        Kp, Kv = (
+            (nan, nan)
+            if g is None
+            else (np.broadcast_to(g[0], tau.shape).copy(), np.broadcast_to(g[1], tau.shape).copy())
+        )
         if one:
             return tau[0], Kp[0], Kv[0]
         return tau, Kp, Kv
@@ -238,7 +242,7 @@ class Controller:
         return None
 
     def rows(self, lo: int, hi: int) -> Controller:
-        """A copy restricted to rows lo..hi-1 of its per-row parameters and bound model."""
+        """Return a copy restricted to rows lo..hi-1 of its per-row parameters and bound model."""
         out = copy.copy(self)
         for name in self.row_parameters:
             value = getattr(self, name)
@@ -251,7 +255,7 @@ class Controller:
         return out
 
     def with_rows(self, **params: np.ndarray) -> Controller:
-        """A copy with per-row values (B, n) for some of its ``row_parameters``.
+        """Return a copy with per-row values (B, n) for some of its ``row_parameters``.
 
         Raises:
             ConfigurationError: a name that is not one of this controller's row parameters.
@@ -272,7 +276,7 @@ class Controller:
         """Check the parameters together (override; called after :meth:`with_rows`)."""
 
     def bind(self, model: Any) -> Controller:
-        """A copy whose ``self.model`` is ``model`` (a :class:`Dynamics` for the run's rows)."""
+        """Return a copy whose ``self.model`` is ``model`` (the run's :class:`Dynamics`)."""
         out = copy.copy(self)
         out.model = model
         return out
@@ -286,7 +290,7 @@ class Controller:
         return self.model
 
     def describe(self) -> dict[str, Any]:
-        """Settings as a JSON-ready dict (stored in result metadata)."""
+        """Return the settings as a JSON-ready dict (stored in result metadata)."""
         return {
             "type": type(self).__name__,
             "name": self.name,

@@ -487,7 +487,9 @@ def test_divergence_flag_keeps_the_others(puma, plants):
     assert res.diverged.tolist() == [i == 2 for i in range(B)]
     assert np.isfinite(res.divergence_time[2]) and np.isinf(res.divergence_time[0])
     assert np.isnan(res.metrics["rms_error"][2]).all()
-    single = simulate(plants[5], classical_ctc(puma, Kp=300.0), "paper", T_FINAL, DT, progress=False)
+    single = simulate(
+        plants[5], classical_ctc(puma, Kp=300.0), "paper", T_FINAL, DT, progress=False
+    )
     _assert_same(res, 5, single)  # a neighbour is untouched by the frozen plant
     p = res.percentiles((50.0,))
     assert np.isfinite(p["rms_error"]).all()

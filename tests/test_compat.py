@@ -32,4 +32,6 @@ def test_unknown_attribute_is_attribute_error():
 def test_old_module_named_like_a_function_keeps_the_function(old):
     mod = importlib.import_module(f"puma_fuzzy.{old}")
     assert mod is importlib.import_module(MOVED[old])
-    assert callable(getattr(puma_fuzzy, old)) and not isinstance(getattr(puma_fuzzy, old), type(mod))
+    assert callable(getattr(puma_fuzzy, old)) and not isinstance(
+        getattr(puma_fuzzy, old), type(mod)
+    )

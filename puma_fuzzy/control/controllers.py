@@ -52,7 +52,7 @@ PAPER_KV = 35.0  # 1/s, the paper's classical Kv = diag(35, 35, 35)
 
 
 def per_row_parameter(name: str, value: Any, n: int, *, positive: bool = True) -> np.ndarray:
-    """A gain given as scalar, (n,) per joint or (B, n) per row -> read-only (n,) or (B, n)."""
+    """Check a gain: scalar, (n,) per joint or (B, n) per row -> read-only (n,) or (B, n)."""
     arr = finite_array(name, value)
     if arr.ndim == 2:
         if arr.shape[1] != n or arr.shape[0] < 1:
@@ -173,7 +173,7 @@ class ComputedTorqueController(Controller):
         return self._last
 
     def describe(self) -> dict[str, Any]:
-        """Settings as a JSON-ready dict (for result metadata)."""
+        """Return the settings as a JSON-ready dict (for result metadata)."""
         d = super().describe()
         d.update(type="ctc", friction_compensation=self.friction_compensation)
         if self.scheduler is None:
@@ -213,11 +213,11 @@ class PDGravityController(Controller):
         return tau
 
     def logged_gains(self) -> tuple[np.ndarray, np.ndarray]:
-        """The fixed (Kp, Kv)."""
+        """Return the fixed (Kp, Kv)."""
         return self.Kp, self.Kv
 
     def describe(self) -> dict[str, Any]:
-        """Settings as a JSON-ready dict."""
+        """Return the settings as a JSON-ready dict."""
         d = super().describe()
         d.update(
             type="pd_gravity",

@@ -300,7 +300,7 @@ class FuzzyGainScheduler:
         return Kp, Kv
 
     def rows(self, lo: int, hi: int) -> FuzzyGainScheduler:
-        """The scheduler of rows lo..hi-1 (itself when the parameters are shared)."""
+        """Return the scheduler of rows lo..hi-1 (itself when the parameters are shared)."""
         if self.n_rows is None:
             return self
         kp_system, kv_system, kp_inputs, kv_inputs, mapping, tabulate = self._init_args

@@ -302,8 +302,8 @@ class BatchDynamics:
         elif self.method == "openmp":
             fn = pin.abaInParallel if which == "aba" else pin.rneaInParallel
             T = self.threads
-            for pool, c in zip(self._pools, self._tuples, strict=True):
-                fn(T, pool, c[0], c[1], c[2], c[3])
+            for pool, cols in zip(self._pools, self._tuples, strict=True):
+                fn(T, pool, cols[0], cols[1], cols[2], cols[3])
         elif which == "aba":
             conv = self._conv
             for model, data, s in zip(self._groups, self._datas, self._slices, strict=True):

@@ -86,7 +86,7 @@ class RobotDynamics:
         return bd
 
     def describe(self) -> dict[str, Any]:
-        """Method and layout of the batch evaluation (for result metadata)."""
+        """Describe the method and layout of the batch evaluation (for result metadata)."""
         if not self._batch:
             return {"method": "single", "group_size": 1}
         bd = next(iter(self._batch.values()))

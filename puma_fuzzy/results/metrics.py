@@ -210,7 +210,7 @@ class MetricsAccumulator:
         self.band = band
         self.transient = transient
         self.t0 = t0
-        self.t_after0 = None
+        self.t_after0: float | None = None
         self.t_last = t0
         self.e2, self.e2a, self.ae, self.tae, self.tau2 = z(), z(), z(), z(), z()
         self.emax, self.emaxa, self.taumax, self.tv = z(), z(), z(), z()
@@ -269,6 +269,7 @@ class MetricsAccumulator:
         self.last_abs = ae[-1]
 
     def finish(self) -> dict[str, np.ndarray]:
+        """Return the metrics of everything fed, name -> (B, n)."""
         span = self.t_last - self.t0
         nan = np.full_like(self.e2, np.nan)
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -277,8 +278,9 @@ class MetricsAccumulator:
             settle = np.where(self.found, self.k_t0 + frac * (self.k_t1 - self.k_t0), settle)
             if self.last_abs is not None:
                 settle = np.where(self.last_abs > self.band, np.inf, settle)
-            has_after = self.n_after >= 2 and self.t_after0 is not None
-            span_a = (self.t_last - self.t_after0) if has_after else np.nan
+            t_a = self.t_after0
+            has_after = self.n_after >= 2 and t_a is not None
+            span_a = (self.t_last - t_a) if t_a is not None else np.nan
             return {
                 "rms_error": np.sqrt(self.e2 / span) if span > 0 else nan,
                 "max_error": self.emax.copy(),

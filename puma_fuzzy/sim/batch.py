@@ -200,7 +200,6 @@ def simulate_batch(
         BatchInterrupted: Ctrl-C (``on_interrupt="raise"``).
 
     """
-
     # ---- plants, times, modes --------------------------------------------------------
     plants = list(plants)
     B = len(plants)

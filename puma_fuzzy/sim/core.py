@@ -90,7 +90,7 @@ class Loop:
         return int(self.q0.shape[0])
 
     def rows(self, lo: int, hi: int) -> Loop:
-        """The loop of rows lo..hi-1 (plants, controller rows, noise streams, states)."""
+        """Return the loop of rows lo..hi-1 (plants, controller rows, noise streams, states)."""
         return replace(
             self,
             plant=self.plant.rows(lo, hi),

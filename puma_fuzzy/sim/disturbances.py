@@ -171,12 +171,12 @@ class MeasurementNoise:
                 )
 
     def for_plant(self, i: int) -> MeasurementNoise:
-        """The noise plant ``i`` gets when this noise is shared by a batch."""
-        seed = self.seed if self.seed is not None else np.random.SeedSequence().entropy
+        """Return the noise plant ``i`` gets when this noise is shared by a batch."""
+        seed = self.seed if self.seed is not None else _fresh_seed()
         return _PlantNoise(self.std_q, self.std_v, seed, int(i))
 
     def generator(self) -> np.random.Generator:
-        """The seeded generator of this noise's stream."""
+        """Return the seeded generator of this noise's stream."""
         return np.random.default_rng(self.seed)
 
     def streams(self, n_plants: int, n_joints: int) -> NoiseStreams:
@@ -184,7 +184,7 @@ class MeasurementNoise:
         shared = (
             self
             if self.seed is not None
-            else MeasurementNoise(self.std_q, self.std_v, int(np.random.SeedSequence().entropy))
+            else MeasurementNoise(self.std_q, self.std_v, _fresh_seed())
         )
         return NoiseStreams([shared.for_plant(i) for i in range(n_plants)], n_joints)
 
@@ -197,6 +197,11 @@ class MeasurementNoise:
         return nq, nv
 
 
+def _fresh_seed() -> int:
+    """Draw a seed from the operating system's entropy (for noise built with seed=None)."""
+    return int(np.random.default_rng().integers(2**63))
+
+
 @dataclass(frozen=True)
 class _PlantNoise(MeasurementNoise):
     """Plant ``plant`` of a batch sharing one MeasurementNoise (its spawned stream)."""
@@ -204,7 +209,7 @@ class _PlantNoise(MeasurementNoise):
     plant: int = 0
 
     def generator(self) -> np.random.Generator:
-        """Generator of ``SeedSequence(seed, spawn_key=(plant,))``."""
+        """Return the generator of ``SeedSequence(seed, spawn_key=(plant,))``."""
         return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(self.plant,)))
 
 

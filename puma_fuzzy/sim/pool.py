@@ -29,7 +29,7 @@ _PR_SET_PDEATHSIG = 1
 
 
 def can_fork() -> bool:
-    """True where this process may fork batch workers (POSIX, not a daemonic process)."""
+    """Tell whether this process may fork batch workers (POSIX, not a daemonic process)."""
     import multiprocessing as mp
 
     return hasattr(os, "fork") and not mp.current_process().daemon

@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
     def listen_loopback(self: Any, port: int, address: str = HOST, **kwargs: Any) -> Any:
         return original_listen(self, port, address=HOST, **kwargs)
 
-    tornado.web.Application.listen = listen_loopback  # type: ignore[method-assign]
+    tornado.web.Application.listen = listen_loopback  # type: ignore[method-assign,assignment]
 
     bridge = _make_bridge_class()(host=HOST)
     ready = {"zmq_url": bridge.zmq_url, "web_url": bridge.web_url, "pid": os.getpid()}
