@@ -159,13 +159,14 @@ def main():
         t_sf = median_time(sf_step, 5, 9)
     sched0 = puma_fuzzy.paper_scheduler(tabulate=False)
     t_gen = median_time(lambda: sched0.gains(e, edot), 20000, 15)
-    t_one = median_time(lambda: sched._gains1(e, edot), 20000, 15)
-    t_one0 = median_time(lambda: sched0._gains1(e, edot), 20000, 15)
+    z = np.zeros_like(e)
+    t_one = median_time(lambda: sched.command(z, z, e, edot, z), 20000, 15)
+    t_one0 = median_time(lambda: sched0.command(z, z, e, edot, z), 20000, 15)
     rows = [
         ("puma_fuzzy scheduler.gains (exact table)", t_ours),
         ("  same, general kernel (tabulate=False)", t_gen),
-        ("  scheduler._gains1 (unchecked), table", t_one),
-        ("  scheduler._gains1, general kernel", t_one0),
+        ("  scheduler.command (gains + a_cmd), table", t_one),
+        ("  scheduler.command, general kernel", t_one0),
         ("plain numpy, 201-point grid", t_np),
         ("scikit-fuzzy 0.5.0 x 6", t_sk),
         ("simpful x 6", t_sf),

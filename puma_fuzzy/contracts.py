@@ -68,20 +68,32 @@ class Dynamics(Protocol):
         ...
 
 
-@runtime_checkable
-class GainScheduler(Protocol):
-    """Diagonal CTC gains from the tracking error: ``gains(e, edot) -> (Kp, Kv)`` (1/s^2, 1/s)."""
+class GainScheduler:
+    """Base class of gain schedulers: diagonal CTC gains from the tracking error.
+
+    Override :meth:`gains`; :meth:`command` (the CTC's commanded acceleration with the gains)
+    and :meth:`rows` have defaults. ``n_rows`` is B when the parameters are per row.
+    """
 
     n_joints: int
-    n_rows: int | None
+    n_rows: int | None = None
 
     def gains(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gains of the shape of ``e``, (n,) or (B, n)."""
-        ...
+        """(Kp, Kv) of the shape of ``e`` ((n,) or (B, n), rad and rad/s in; 1/s^2, 1/s out)."""
+        raise NotImplementedError(f"{type(self).__name__} must override gains(self, e, edot)")
+
+    def command(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``(a_d + Kv (v_d - v) + Kp (q_d - q), Kp, Kv)``: the CTC's command, rad/s^2."""
+        e = q_d - q
+        ed = v_d - v
+        Kp, Kv = self.gains(e, ed)
+        return a_d + Kv * ed + Kp * e, Kp, Kv
 
     def rows(self, lo: int, hi: int) -> GainScheduler:
         """Return the scheduler of rows lo..hi-1 (itself when it has no per-row parameters)."""
-        ...
+        return self
 
 
 @runtime_checkable

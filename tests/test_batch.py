@@ -20,7 +20,7 @@ import puma_fuzzy as pf
 from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc, pd_gravity
 from puma_fuzzy.errors import ConfigurationError, DivergenceError, InputError, ModelError
 from puma_fuzzy.model.batch_dynamics import BatchDynamics, stack_models
-from puma_fuzzy.results.batch_result import BatchInterrupted
+from puma_fuzzy.results.batch_result import BatchInterrupted, BatchResult
 from puma_fuzzy.results.metrics import compute_metrics
 from puma_fuzzy.sim.batch import simulate_batch
 from puma_fuzzy.sim.disturbances import SinusoidDisturbance, StepDisturbance
@@ -250,7 +250,7 @@ def test_controller_model_per_plant_and_fixed_gains_per_plant(puma, plants):
         assert np.abs(res.plant(i).e[-1]).max() < 1e-2
 
 
-class _ScaledScheduler:
+class _ScaledScheduler(pf.contracts.GainScheduler):
     """Reference for kp_scale/kv_scale: the same scheduler with scaled outputs."""
 
     def __init__(self, base, kp, kv):
@@ -588,3 +588,26 @@ def test_default_budget_refuses_a_float64_log_of_1000_plants_for_10_s(puma):
     plants = [puma] * 1000
     with pytest.raises(ConfigurationError, match=r"needs 1\.44 GB.*log_dtype=np\.float32"):
         simulate_batch(plants, classical_ctc(puma), "paper", 10.0, DT, progress=False)
+
+
+def test_concatenate_merges_chunks_in_plant_order(puma, plants):
+    ctrl = fuzzy_ctc(puma)
+    kw = dict(workers=1, progress=False, log_every=5)
+    whole = simulate_batch(plants, ctrl, PaperTrajectory(), T_FINAL, DT, **kw)
+    parts = [
+        simulate_batch(plants[lo:hi], ctrl, PaperTrajectory(), T_FINAL, DT, **kw)
+        for lo, hi in ((0, 2), (2, 3), (3, len(plants)))
+    ]
+    merged = BatchResult.concatenate(parts)
+    assert merged.n_plants == whole.n_plants
+    for k in whole.signals:
+        np.testing.assert_allclose(merged.signals[k], whole.signals[k], rtol=1e-12, atol=1e-12)
+    for k in whole.metrics:
+        np.testing.assert_allclose(merged.metrics[k], whole.metrics[k], rtol=1e-12, atol=1e-15)
+    other = simulate_batch(
+        plants[:2], ctrl, PaperTrajectory(), T_FINAL, DT, **dict(kw, log_every=1)
+    )
+    with pytest.raises(ConfigurationError, match="was not run with the settings of result 0"):
+        BatchResult.concatenate([parts[0], other])
+    with pytest.raises(ConfigurationError, match="at least one BatchResult"):
+        BatchResult.concatenate([])

@@ -2,6 +2,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from puma_fuzzy.contracts import GainScheduler
 from puma_fuzzy.control.controllers import (
     PAPER_KP,
     PAPER_KV,
@@ -26,7 +27,7 @@ def _coulomb(robot, v):
     return np.asarray(robot.viscous_friction) * v + np.asarray(robot.coulomb_friction) * np.sign(v)
 
 
-class ConstScheduler:
+class ConstScheduler(GainScheduler):
     def __init__(self, kp, kv, n=3):
         self.kp, self.kv, self.n_joints = np.asarray(kp, float), np.asarray(kv, float), n
 
@@ -35,7 +36,7 @@ class ConstScheduler:
         return np.broadcast_to(self.kp, e.shape).copy(), np.broadcast_to(self.kv, e.shape).copy()
 
 
-class ErrorScheduler:
+class ErrorScheduler(GainScheduler):
     """Kp grows with |e| (a stand-in with a known law): Kp = 300 + 1000 |e|, Kv = 35 + 10 |edot|."""
 
     n_joints = 3
@@ -125,7 +126,9 @@ def test_controller_errors(puma):
         ConfigurationError, match="scheduler has 2 joints but the controller's robot has 3"
     ):
         ComputedTorqueController(puma, scheduler=ConstScheduler(1, 1, n=2))
-    with pytest.raises(ConfigurationError, match=r"scheduler must have .gains\(e, edot\)"):
+    with pytest.raises(
+        ConfigurationError, match=r"scheduler must be a puma_fuzzy.contracts.GainScheduler"
+    ):
         ComputedTorqueController(puma, scheduler=object())
     with pytest.raises(InputError, match=r"q must have shape \(3,\) for one state or \(B, 3\)"):
         classical_ctc(puma).evaluate(

@@ -249,11 +249,13 @@ def test_scheduler_table_equals_general_kernel(rng):
     np.testing.assert_array_equal(z1.gains(E[:100], D[:100])[0], z0.gains(E[:100], D[:100])[0])
 
 
-def test_gains1_equals_gains_and_raises_on_nan(rng):
+def test_one_state_gains_equal_batch_rows_and_raise_on_nan(rng):
     s = paper_scheduler(n_joints=4, G1=[1, 2, 3, 4])
-    for _ in range(50):
-        e, d = rng.normal(0, 0.3, 4), rng.normal(0, 2, 4)
-        for a, b in zip(s._gains1(e, d), s.gains(e, d), strict=True):
-            np.testing.assert_array_equal(a, b)
+    E, D = rng.normal(0, 0.3, (50, 4)), rng.normal(0, 2, (50, 4))
+    Kp, Kv = s.gains(E, D)
+    for i in range(50):
+        a, b = s.gains(E[i], D[i])
+        np.testing.assert_array_equal(a, Kp[i])
+        np.testing.assert_array_equal(b, Kv[i])
     with pytest.raises(InputError, match=r"edot must be finite; got nan at index 2"):
-        s._gains1(np.zeros(4), np.array([0.0, 0.0, np.nan, 0.0]))
+        s.gains(np.zeros(4), np.array([0.0, 0.0, np.nan, 0.0]))

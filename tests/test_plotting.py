@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
+from puma_fuzzy.contracts import GainScheduler
 from puma_fuzzy.control.controllers import ComputedTorqueController, classical_ctc
 from puma_fuzzy.errors import ConfigurationError
 from puma_fuzzy.sim.simulate import simulate
@@ -9,7 +10,7 @@ from puma_fuzzy.sim.trajectory import PaperTrajectory
 from puma_fuzzy.viz.plotting import plot_figure3, plot_gains, plot_settling, plot_torques
 
 
-class RampScheduler:
+class RampScheduler(GainScheduler):
     n_joints = 3
 
     def gains(self, e, edot):

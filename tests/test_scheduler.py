@@ -240,14 +240,24 @@ def test_read_only_and_empty_inputs():
 
 
 def test_fused_command_is_bitwise_the_numpy_law(rng):
-    """scheduler._command1 (one kernel) == ad + Kv (vd - v) + Kp (qd - q) from gains()."""
+    """scheduler.command (one kernel) == ad + Kv (vd - v) + Kp (qd - q) from gains()."""
     s = paper_scheduler()
-    for _ in range(500):
-        q, v, qd, vd, ad = (rng.normal(0.0, 0.2, 3) for _ in range(5))
-        a_cmd, Kp1, Kv1 = s._command1(q, v, qd, vd, ad)
-        Kp, Kv = s.gains(qd - q, vd - v)
-        assert np.array_equal(Kp1, Kp) and np.array_equal(Kv1, Kv)
-        assert np.array_equal(a_cmd, ad + Kv * (vd - v) + Kp * (qd - q))
+    for shape in ((3,), (1, 3), (7, 3)):
+        for _ in range(100):
+            q, v, qd, vd, ad = (rng.normal(0.0, 0.2, shape) for _ in range(5))
+            a_cmd, Kp1, Kv1 = s.command(q, v, qd, vd, ad)
+            Kp, Kv = s.gains(qd - q, vd - v)
+            assert np.array_equal(Kp1, Kp) and np.array_equal(Kv1, Kv)
+            assert np.array_equal(a_cmd, ad + Kv * (vd - v) + Kp * (qd - q))
+    q, v, qd, vd, ad = (rng.normal(0.0, 0.2, 3) for _ in range(5))
     bad = np.array([0.0, np.nan, 0.0])
     with pytest.raises(InputError, match="must be finite; got nan at index 1"):
-        s._command1(q, v, bad, vd, ad)
+        s.command(q, v, bad, vd, ad)
+    # per-row parameters: the base class's numpy law, row by row equal to each row alone
+    G1 = rng.uniform(3.0, 9.0, (4, 3))
+    rows = paper_scheduler(G1=G1)
+    X = [rng.normal(0.0, 0.2, (4, 3)) for _ in range(5)]
+    a_rows = rows.command(*X)[0]
+    for b in range(4):
+        alone = paper_scheduler(G1=G1[b]).command(*(x[b] for x in X))[0]
+        assert np.array_equal(a_rows[b], alone)

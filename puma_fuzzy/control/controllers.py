@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import finite_array, per_joint
-from ..contracts import Controller
+from ..contracts import Controller, GainScheduler
 from ..errors import ConfigurationError, InputError
 
 __all__ = [
@@ -127,9 +127,10 @@ class ComputedTorqueController(Controller):
         self.kv_scale = None if kv_scale is None else per_row_parameter("kv_scale", kv_scale, n)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         if scheduler is not None:
-            if not callable(getattr(scheduler, "gains", None)):
+            if not isinstance(scheduler, GainScheduler):
                 raise ConfigurationError(
-                    f"scheduler must have .gains(e, edot) -> (Kp, Kv); got {scheduler!r}"
+                    f"scheduler must be a puma_fuzzy.contracts.GainScheduler (subclass it and "
+                    f"override gains(e, edot) -> (Kp, Kv)); got {scheduler!r}"
                 )
             m = getattr(scheduler, "n_joints", n)
             if int(m) != n:
@@ -160,11 +161,14 @@ class ComputedTorqueController(Controller):
         return Kp, Kv
 
     def torque(self, t, q, v, q_d, v_d, a_d):  # noqa: D102 - documented in the class
-        e = q_d - q
-        ed = v_d - v
-        Kp, Kv = self.gains(e, ed)
+        if self.scheduler is not None and self.kp_scale is None and self.kv_scale is None:
+            a_cmd, Kp, Kv = self.scheduler.command(q, v, q_d, v_d, a_d)  # one fused call
+        else:
+            e = q_d - q
+            ed = v_d - v
+            Kp, Kv = self.gains(e, ed)
+            a_cmd = a_d + Kv * ed + Kp * e
         self._last = (Kp, Kv)
-        a_cmd = a_d + Kv * ed + Kp * e
         model = self.model_for(q.shape[0])
         return model.inverse_dynamics(q, v, a_cmd, friction=self.friction_compensation)
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import per_joint
+from ..contracts import GainScheduler
 from ..errors import FuzzyError, InputError
 from ..fuzzy import _kernels as K
 from ..fuzzy.presets import paper_fis, zhao_fis
@@ -73,7 +74,7 @@ _INPUTS = {"e": 0, "edot": 1, "both": 2}
 _MAPS = {"magnitude": 0, "linear": 1}
 
 
-class FuzzyGainScheduler:
+class FuzzyGainScheduler(GainScheduler):
     """Maps tracking errors to CTC gains through two fuzzy systems (one per gain).
 
     Args:
@@ -209,10 +210,9 @@ class FuzzyGainScheduler:
             one, zero = np.ones(n), np.zeros(n)
             blocks = [one, one, zero, one, zero, one]
         P = np.concatenate([*blocks, np.asarray(trailer, dtype=np.float64)])
-        Fp, Ip, Fv, Iv = kp_system._F, kp_system._I, kv_system._F, kv_system._I
         self.tabulate = bool(tabulate)
-        if not tabulate:  # same F (the table is appended after the general data)
-            Ip, Iv = kp_system._I_general, kv_system._I_general
+        Fp, Ip = kp_system.kernel_arrays(tabulated=self.tabulate)
+        Fv, Iv = kv_system.kernel_arrays(tabulated=self.tabulate)
         Fa = np.concatenate([Fp, Fv, P])
         Ia = np.concatenate([np.array([Fp.size, Fv.size, P.size, Ip.size, Iv.size, n]), Ip, Iv])
         Fa.setflags(write=False)
@@ -324,28 +324,29 @@ class FuzzyGainScheduler:
             tabulate=tabulate,
         )
 
-    def _gains1(self, e: np.ndarray, edot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unchecked :meth:`gains` for ONE state: e, edot float64 C-contiguous (n,).
+    def command(
+        self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """CTC command ``a_cmd = a_d + Kv (v_d - v) + Kp (q_d - q)`` with its gains, fused.
 
-        For inner loops (``controller.stepper``); NaN/inf still raise InputError.
+        One kernel call for errors, gains and a_cmd (rad/s^2), bitwise what the numpy law
+        computes from :meth:`gains`; float64 arrays of one shape (n,) or (B, n).
+
+        Raises:
+            InputError: NaN/inf in the errors.
+
         """
-        out = np.empty((2, self.n_joints))
-        code = K.schedule_serial(self._Fa, self._Ia, e, edot, out)
+        if self.n_rows is not None:
+            return super().command(q, v, q_d, v_d, a_d)
+        arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (q, v, q_d, v_d, a_d)]
+        shape = np.broadcast_shapes(*(x.shape for x in arrays))
+        if any(x.shape != shape for x in arrays):
+            arrays = [np.ascontiguousarray(np.broadcast_to(x, shape)) for x in arrays]
+        out = np.empty((3, *shape))
+        code = K.command_serial(self._Fa, self._Ia, *arrays, out)
         if code >= 0:
-            self._raise(code % 4, e, edot, code // 4)
-        return out[0], out[1]
-
-    def _command1(self, q, v, qd, vd, ad):
-        """Unchecked fused CTC command for ONE state (float64 C-contiguous (n,) arrays).
-
-        Returns ``(a_cmd, Kp, Kv)`` with ``a_cmd = ad + Kv (vd - v) + Kp (qd - q)`` (rad/s^2),
-        bitwise what the numpy law computes from :meth:`gains`, in one kernel call (for
-        ``controller.stepper``). NaN/inf still raise InputError.
-        """
-        out = np.empty((3, self.n_joints))
-        code = K.command_serial(self._Fa, self._Ia, q, v, qd, vd, ad, out)
-        if code >= 0:
-            self._raise(code % 4, qd - q, vd - v, code // 4)
+            q_, v_, qd_, vd_, _ = arrays
+            self._raise(code % 4, qd_ - q_, vd_ - v_, code // 4)
         return out[0], out[1], out[2]
 
     def _coerce(self, e, edot):

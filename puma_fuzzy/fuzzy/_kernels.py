@@ -800,23 +800,27 @@ def schedule_serial(Fa, Ia, e, edot, out):
 
 @njit(cache=True, error_model="numpy")
 def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
-    """Fused one-state CTC command: gains and a_cmd = ad + Kv e' + Kp e in one call.
+    """Fused CTC command: gains and a_cmd = ad + Kv e' + Kp e in one call.
 
-    out[1], out[2] = (Kp, Kv) for e = qd - q, e' = vd - v; out[0] = a_cmd (rad/s^2); all (n,).
+    q, v, qd, vd, ad: C-contiguous float64 of one shape, (n,) or (B, n); out: (3, *shape).
+    out[1], out[2] = (Kp, Kv) for e = qd - q, e' = vd - v; out[0] = a_cmd (rad/s^2).
     Same floating-point operations, in the same order, as the numpy law
-    ``(ad + Kv * ed) + Kp * e``. Returns -1, or 4 * (joint index) + status on a bad input.
+    ``(ad + Kv * ed) + Kp * e``. Returns -1, or 4 * (flat index) + status on a bad input.
     """
     Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
-    e = qd - q
-    ed = vd - v
-    st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, out[1], out[2], 0, n)
+    N = q.size
+    e = (qd - q).reshape(N)
+    ed = (vd - v).reshape(N)
+    adf = ad.reshape(N)
+    o = out.reshape(3 * N)
+    a = o[:N]
+    Kp = o[N : 2 * N]
+    Kv = o[2 * N :]
+    st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, 0, N)
     if st != 0:
         return 4 * i + st
-    a = out[0]
-    Kp = out[1]
-    Kv = out[2]
-    for j in range(n):
-        a[j] = ad[j] + Kv[j] * ed[j] + Kp[j] * e[j]
+    for j in range(N):
+        a[j] = adf[j] + Kv[j] * ed[j] + Kp[j] * e[j]
     return -1
 
 

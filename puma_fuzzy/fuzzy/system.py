@@ -457,6 +457,13 @@ class FuzzySystem:
         return F, Iarr
 
     # ---- properties ------------------------------------------------------------
+    def kernel_arrays(self, *, tabulated: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Return the compiled (F, I) arrays the numba kernels read (read-only).
+
+        ``tabulated=False`` gives the general exact kernel's index array (same F).
+        """
+        return self._F, (self._I if tabulated else self._I_general)
+
     @property
     def tabulated(self) -> bool:
         """True when :meth:`evaluate` uses the exact piecewise-rational table (one input)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..errors import ConfigurationError
 
@@ -64,6 +65,8 @@ class JointFriction:
         """F(v) for v of shape (n,) or (B, n), N m."""
         if self.model == "tanh":
             return self.Fv * v + self.Fc * np.tanh(v / self.velocity_scale)
+        if v.ndim == 2 and v.dtype == np.float64:
+            return _sign_friction(self.Fv, self.Fc, v)
         return self.Fv * v + self.Fc * np.sign(v)
 
     def rows(self, lo: int, hi: int) -> JointFriction:
@@ -71,3 +74,22 @@ class JointFriction:
         if self.Fv.ndim == 1:
             return self
         return JointFriction(self.Fv[lo:hi], self.Fc[lo:hi], self.model, self.velocity_scale)
+
+
+@njit(cache=True)
+def _sign_friction(fv: np.ndarray, fc: np.ndarray, v: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """Fv v + Fc sign(v) for v (B, n), Fv and Fc (n,) or (B, n), in one compiled call.
+
+    The same IEEE operations as ``Fv * v + Fc * np.sign(v)``: bitwise equal; NaN propagates.
+    """
+    out = np.empty_like(v)
+    fv2 = fv.reshape(-1, v.shape[1])
+    fc2 = fc.reshape(-1, v.shape[1])
+    shared = fv2.shape[0] == 1
+    for b in range(v.shape[0]):
+        r = 0 if shared else b
+        for j in range(v.shape[1]):
+            x = v[b, j]
+            s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
+            out[b, j] = fv2[r, j] * x + fc2[r, j] * s
+    return out

@@ -202,6 +202,68 @@ class BatchResult:
             out[k] = p
         return out
 
+    @classmethod
+    def concatenate(cls, results: Sequence[BatchResult]) -> BatchResult:
+        """Merge batches of the same run settings into one, plants in the order given.
+
+        Raises:
+            ConfigurationError: no results, or results on different time grids, references,
+                logged signals, metric settings or numbers of steps.
+
+        """
+        parts = list(results)
+        if not parts:
+            raise ConfigurationError("concatenate needs at least one BatchResult; got none")
+        first = parts[0]
+        for i, r in enumerate(parts[1:], start=1):
+            same = (
+                np.array_equal(r.t, first.t)
+                and np.array_equal(r.q_d, first.q_d)
+                and set(r.signals) == set(first.signals)
+                and np.array_equal(r.band, first.band)
+                and r.transient == first.transient
+                and r.n_steps == first.n_steps
+            )
+            if not same:
+                raise ConfigurationError(
+                    f"result {i} was not run with the settings of result 0 (time grid, "
+                    "reference, logged signals, band, transient and steps must match); "
+                    "concatenate only chunks of one run"
+                )
+        B = [r.n_plants for r in parts]
+        if any(r.tau_ext.ndim == 3 for r in parts):
+            tau_ext = np.concatenate(
+                [
+                    r.tau_ext
+                    if r.tau_ext.ndim == 3
+                    else np.broadcast_to(r.tau_ext[:, None, :], (r.t.size, b, r.n_joints))
+                    for r, b in zip(parts, B, strict=True)
+                ],
+                axis=1,
+            )
+        else:
+            tau_ext = first.tau_ext
+        meta = dict(first.meta, n_plants=int(sum(B)))
+        return cls(
+            t=first.t,
+            q_d=first.q_d,
+            v_d=first.v_d,
+            a_d=first.a_d,
+            signals={
+                k: np.concatenate([r.signals[k] for r in parts], axis=1) for k in first.signals
+            },
+            tau_ext=tau_ext,
+            metrics={k: np.concatenate([r.metrics[k] for r in parts]) for k in METRIC_NAMES},
+            band=first.band,
+            transient=first.transient,
+            diverged=np.concatenate([r.diverged for r in parts]),
+            divergence_time=np.concatenate([r.divergence_time for r in parts]),
+            n_steps=first.n_steps,
+            t_end=first.t_end,
+            interrupted=any(r.interrupted for r in parts),
+            meta=meta,
+        )
+
     def memory_bytes(self) -> int:
         """Bytes held by the logged arrays."""
         arrays = [self.t, self.q_d, self.v_d, self.a_d, self.tau_ext, *self.signals.values()]

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
@@ -229,10 +230,10 @@ def run_loop(
                 a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2])
                 qn = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
                 vn = v + h6 * (a + 2.0 * a2 + 2.0 * a3 + a4)
+                ok = _inside(qn, vn, lim)
             else:
-                vn = v + dt * a
-                qn = q + dt * vn
-            if not (np.abs(qn).max() < lim and np.abs(vn).max() < lim):
+                qn, vn, ok = _euler(q, v, a, dt, lim)
+            if not ok:
                 bad = ~((np.abs(qn) < lim).all(axis=1) & (np.abs(vn) < lim).all(axis=1))
                 new = bad & ~diverged
                 if loop.on_divergence == "raise" and new.any():
@@ -275,3 +276,30 @@ def run_loop(
         "interrupted": interrupted,
         "divergence": divergence,
     }
+
+
+@njit(cache=True)
+def _euler(q, v, a, dt, lim):  # pragma: no cover - compiled
+    """Semi-implicit Euler v' = v + dt a, q' = q + dt v'; and whether all |q'|, |v'| < lim."""
+    qn = np.empty_like(q)
+    vn = np.empty_like(v)
+    ok = True
+    for b in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            x = v[b, j] + dt * a[b, j]
+            y = q[b, j] + dt * x
+            vn[b, j] = x
+            qn[b, j] = y
+            if not (abs(x) < lim and abs(y) < lim):
+                ok = False
+    return qn, vn, ok
+
+
+@njit(cache=True)
+def _inside(q, v, lim):  # pragma: no cover - compiled
+    """Tell whether every |q| and |v| is below lim (NaN is not)."""
+    for b in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            if not (abs(q[b, j]) < lim and abs(v[b, j]) < lim):
+                return False
+    return True
