@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -386,7 +387,9 @@ def test_calls_needing_a_browser_fail_instead_of_blocking(server, puma):
     assert viewer.n_browsers() == 0  # the server still answers
     html = viewer.static_html()  # from the server, which holds the scene
     n_objects = len(puma.visual_model.geometryObjects)
-    assert "MeshCat.Viewer" in html and html.count("handle_command_bytearray") > n_objects
+    assert "MeshCat.Viewer" in html and 'id="pf-legend"' in html  # the toolkit's page
+    n_commands = len(re.findall(r'^"[A-Za-z0-9+/=]+",?$', html, flags=re.M))
+    assert n_commands > n_objects
     viewer.close()
 
 

@@ -130,6 +130,9 @@ def _make_bridge_class() -> type:
             elif cmd == "wait":
                 # meshcat's own unbounded wait: bounded here too (60 s).
                 self._wait_until(time.monotonic() + 60.0)
+            elif cmd == "get_scene":
+                # the standalone page with the toolkit's overlay (meshcat's has none)
+                self._reply(self._scene_page().encode("utf-8"))
             elif cmd.startswith("capture_image"):
                 parts = cmd.split()
                 timeout = float(parts[1]) if len(parts) > 1 else 10.0
@@ -143,6 +146,18 @@ def _make_bridge_class() -> type:
                 self._image_timer = self.ioloop.call_later(timeout, self._image_timed_out)
             else:
                 super().handle_zmq(frames)
+
+        def _scene_page(self) -> str:
+            from meshcat.servers.tree import walk
+
+            from .viewer import _standalone_html
+
+            blobs: list[bytes] = []
+            for node in walk(self.tree):
+                for blob in (node.object, *node.properties, node.transform, node.animation):
+                    if blob is not None:
+                        blobs.append(blob)
+            return _standalone_html(blobs)
 
         def _wait_until(self, deadline: float) -> None:
             if self.websocket_pool:
