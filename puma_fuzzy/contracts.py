@@ -325,10 +325,10 @@ def _torque_limit(robot: Any, torque_limit: Any) -> np.ndarray | None:
             raise ConfigurationError(
                 f"torque_limit must be None, 'urdf' or N m per joint; got {torque_limit!r}"
             )
-        lim = np.asarray(robot.tau_max, dtype=np.float64).copy()
+        lim: np.ndarray = np.array(robot.tau_max, dtype=np.float64)
     else:
         try:
-            arr = np.asarray(torque_limit, dtype=np.float64)
+            arr: np.ndarray = np.asarray(torque_limit, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(
                 f"torque_limit must be None, 'urdf' or N m per joint; got {torque_limit!r}"

@@ -343,9 +343,9 @@ class FuzzyGainScheduler(GainScheduler):
         if any(x.shape != shape for x in arrays):
             arrays = [np.ascontiguousarray(np.broadcast_to(x, shape)) for x in arrays]
         out = np.empty((3, *shape))
-        code = K.command_serial(self._Fa, self._Ia, *arrays, out)
+        q_, v_, qd_, vd_, ad_ = arrays
+        code = K.command_serial(self._Fa, self._Ia, q_, v_, qd_, vd_, ad_, out)
         if code >= 0:
-            q_, v_, qd_, vd_, _ = arrays
             self._raise(code % 4, qd_ - q_, vd_ - v_, code // 4)
         return out[0], out[1], out[2]
 
