@@ -7,9 +7,9 @@ Run by bench_simulation.py with the interpreter of a separate venv holding
 
 Manual loop, like simulate(..., integrator="euler"): CTC torque from RTB's ``rne`` (its C
 extension) at the commanded acceleration, forward dynamics from RTB's ``accel``, semi-implicit
-Euler, every step logged into preallocated arrays. Fixed gains Kp = 300, Kv = 35 (the fuzzy
-gains cost a few microseconds a step in puma_fuzzy, nothing next to rne + accel here, so this
-favours the peer). Prints one JSON line.
+Euler, every step logged into preallocated arrays; ``--repeats`` runs, the fastest counts.
+Fixed gains Kp = 300, Kv = 35 (the fuzzy gains cost a few microseconds a step in puma_fuzzy,
+nothing next to rne + accel here, so this favours the peer). Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ def main() -> None:
     ap.add_argument("--t-final", type=float, default=10.0)
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--dof", type=int, default=3, choices=(3, 6))
+    ap.add_argument("--repeats", type=int, default=1, help="runs; the fastest counts")
     args = ap.parse_args()
 
     import roboticstoolbox as rtb
@@ -57,17 +58,19 @@ def main() -> None:
     for k, (qd, vd, ad) in enumerate(ref):
         Qd[k, :3], Vd[k, :3], Ad[k, :3] = qd, vd, ad
     Kp, Kv, dt = 300.0, 35.0, args.dt
-    q = np.zeros(n)
-    v = np.zeros(n)
     LQ, LV, LA, LT = (np.empty((N + 1, n)) for _ in range(4))
-    t0 = time.perf_counter()
-    for k in range(N + 1):
-        tau = robot.rne(q, v, Ad[k] + Kv * (Vd[k] - v) + Kp * (Qd[k] - q))
-        a = robot.accel(q, v, tau)
-        LQ[k], LV[k], LA[k], LT[k] = q, v, a, tau
-        v = v + dt * a
-        q = q + dt * v
-    wall = time.perf_counter() - t0
+    wall = np.inf
+    for _ in range(max(1, args.repeats)):
+        q = np.zeros(n)
+        v = np.zeros(n)
+        t0 = time.perf_counter()
+        for k in range(N + 1):
+            tau = robot.rne(q, v, Ad[k] + Kv * (Vd[k] - v) + Kp * (Qd[k] - q))
+            a = robot.accel(q, v, tau)
+            LQ[k], LV[k], LA[k], LT[k] = q, v, a, tau
+            v = v + dt * a
+            q = q + dt * v
+        wall = min(wall, time.perf_counter() - t0)
     err = np.abs(Qd[-1, :3] - LQ[-1, :3]).max()
     print(
         json.dumps(

@@ -1,25 +1,34 @@
-"""Benchmark: single and batch Puma simulations, against the Robotics Toolbox for Python.
+"""Benchmark: single and batch Puma simulations, against MuJoCo and the Robotics Toolbox.
 
 Run: ``python benchmarks/bench_simulation.py [--rtb-python PATH] [--quick] [--json FILE]``
-(about 2 minutes; ``--quick`` about 20 s). The peer runs in its own interpreter, given by
-``--rtb-python`` or the ``RTB_PYTHON`` environment variable (a venv with
-``pip install roboticstoolbox-python``); without one it prints "peer not available".
+(about 6 minutes on 2 cores; ``--quick`` about a minute). Peers, measured in the same run and
+interleaved with our cases in rounds:
 
-Every case runs in a fresh subprocess so that its peak memory (``ru_maxrss``) is its own.
-The machine's 1-minute load average is printed with every case: the figures assume idle cores
-(other processes on a 2-core machine take their share from every case).
+- MuJoCo (``pip install mujoco`` into this venv, for the benchmark only): the same fuzzy CTC
+  loop in plain Python over ``mj_step1``/``mj_step2`` on the same URDF (``_mujoco_peer.py``);
+  also checked to give the same joint angles as ``simulate``.
+- The Robotics Toolbox for Python in its own interpreter, given by ``--rtb-python`` or the
+  ``RTB_PYTHON`` environment variable (a venv with ``pip install roboticstoolbox-python``);
+  its Puma560, fixed gains (``_rtb_peer.py``).
 
-Cases (issue 6):
+A missing peer prints "peer not available". Every case runs in a fresh subprocess so that its
+peak memory (``ru_maxrss``) is its own. The machine's 1-minute load average is printed with
+every case: the figures assume idle cores (other processes on a 2-core machine take their
+share from every case), so figures are medians over interleaved rounds and ratios are medians
+of per-round ratios.
 
-1. single: fuzzy CTC on the Puma, 10 s, semi-implicit Euler at 1 kHz, controller at 1 kHz,
-   every step logged (``simulate``); the same with fixed gains; the fuzzy RK4 figure.
-2. peer: RTB Puma560 (3 joints, and all 6), manual loop with its C ``rne`` and ``accel``.
-3. batch: 1000 plants with distinct parameters under fuzzy CTC, 10 s at 1 kHz
-   (``simulate_batch``): metrics only; q logged every step in float64 and compared with
-   single simulations of 4 of the plants; every signal logged every step in float32.
-   Plant-steps/s (wall time includes building the models and forking), peak memory
-   (this process plus its largest worker).
-   The same with fixed gains (metrics only) separates the engine from the fuzzy kernel.
+Cases (issue 9):
+
+1. single: fuzzy CTC on the Puma, 10 s, semi-implicit Euler at 1 kHz, every step logged
+   (``simulate``); the same with fixed gains; the MuJoCo and RTB loops; fuzzy RK4 reported.
+2. batch: 1000 plants with distinct parameters (``PlantUncertainty``), fuzzy CTC, metrics
+   only (``log_every=0``), workers auto (2 here): 10 s with Euler; fixed gains, measurement
+   noise and a user's own numpy controller (:class:`SlidingModeCTC`, below) 5 s; RK4 2 s.
+   Plant-steps/s; wall time includes building the stacked models and forking.
+   Then q logged every step in float64 (compared with single simulations of 4 plants) and
+   every signal in float32 (peak memory).
+3. small batches as an optimiser runs them: 24, 96, 192 plants, one process (``workers=1``),
+   fuzzy CTC, 2 s, metrics only.
 4. engine: forward dynamics of 1000 distinct plants per step (BatchDynamics methods, and the
    naive per-sample ModelPool that is fast but wrong).
 """
@@ -35,15 +44,47 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-TARGET_SINGLE = 50_000  # steps/s
-TARGET_RATIO_FIXED = 1.5  # fuzzy within 1.5x of fixed gains
-TARGET_VS_RTB = 6.0
-TARGET_BATCH = 1_000_000  # plant-steps/s
-TARGET_EQUAL = 1e-12
+import puma_fuzzy as pf  # noqa: E402
+
+TARGET_SINGLE = 150_000  # steps/s
+TARGET_RATIO_FIXED = 1.3  # fuzzy time within 1.3x of fixed-gain time
+TARGET_VS_MUJOCO = 1.0  # faster than the MuJoCo Python loop
+TARGET_VS_RTB = 10.0
+TARGET_BATCH = 1_000_000  # plant-steps/s, 1000 plants, 2 cores
+TARGET_SMALL = 800_000  # plant-steps/s, 192 rows, one process
+TARGET_EQUAL = 1e-12  # rad, batch vs single
+TARGET_MUJOCO_DEG = 1e-3  # deg, MuJoCo vs simulate
+
+
+class SlidingModeCTC(pf.Controller):
+    r"""A user's own controller in plain numpy: computed torque with a sliding surface.
+
+    .. math::
+        s = \dot e + \lambda e,\qquad
+        \tau = \hat M(q)\big(\ddot q_d + \lambda\dot e + k\,\mathrm{sat}(s/\phi)\big)
+        + \hat C\dot q + \hat G + \hat F(\dot q)
+
+    ``self.model`` is the controller's model of each row, bound by the simulator.
+    """
+
+    def __init__(self, robot, lam=20.0, k=50.0, phi=0.1):
+        super().__init__(robot, name="sliding-mode CTC")
+        self.lam = lam  # 1/s
+        self.k = k  # rad/s^2
+        self.phi = phi  # rad/s, boundary layer
+
+    def torque(self, t, q, v, q_d, v_d, a_d):  # noqa: D102 - documented in the class
+        e = q_d - q
+        ed = v_d - v
+        s = ed + self.lam * e
+        a = a_d + self.lam * ed + self.k * np.clip(s / self.phi, -1.0, 1.0)
+        return self.model.inverse_dynamics(q, v, a)
 
 
 def _peak_mb() -> float:
@@ -54,36 +95,36 @@ def _peak_mb() -> float:
 
 
 def _plants(B: int, seed: int = 6):
-    import numpy as np
-
-    import puma_fuzzy as pf
-    from puma_fuzzy.studies.uncertainty import PlantUncertainty, TruncatedNormal, Uniform
-
     nominal = pf.load_puma()
-    u = PlantUncertainty(
-        mass_scale=(Uniform(0.7, 1.3),) * 3,
-        inertia_scale=(Uniform(0.7, 1.3),) * 3,
-        friction_scale=TruncatedNormal(1.0, 0.3, 0.4, 1.6),
-        payload_mass=Uniform(0.0, 3.0),
+    u = pf.PlantUncertainty(
+        mass_scale=(pf.Uniform(0.7, 1.3),) * 3,
+        inertia_scale=(pf.Uniform(0.7, 1.3),) * 3,
+        friction_scale=pf.TruncatedNormal(1.0, 0.3, 0.4, 1.6),
+        payload_mass=pf.Uniform(0.0, 3.0),
     )
     table = u.sample(B, seed, n_bodies=3, n_joints=3)
-    _ = np
     return nominal, u.plants(nominal, table)
+
+
+def _controller(robot, gains: str):
+    if gains == "fuzzy":
+        return pf.fuzzy_ctc(robot)
+    if gains == "fixed":
+        return pf.classical_ctc(robot)
+    if gains == "user":
+        return SlidingModeCTC(robot)
+    raise ValueError(f"gains must be fuzzy, fixed or user; got {gains!r}")
 
 
 # ---------------------------------------------------------------------------- cases (in a child)
 def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dict:
-    import puma_fuzzy as pf
-    from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc
-    from puma_fuzzy.sim.simulate import simulate
-
     robot = pf.load_puma()
-    ctrl = fuzzy_ctc(robot) if kind == "fuzzy" else classical_ctc(robot)
-    simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, progress=False)  # warm up
+    ctrl = _controller(robot, kind)
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, progress=False)  # warm
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        r = simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, progress=False)
+        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, progress=False)
         walls.append(time.perf_counter() - t0)
     steps = r.n_samples - 1
     wall = min(walls)
@@ -96,48 +137,86 @@ def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dic
     }
 
 
+def _mujoco_module():
+    sys.path.insert(0, HERE)
+    import _mujoco_peer
+
+    return _mujoco_peer
+
+
+def case_mujoco(gains: str, variant: str, t_final: float, repeats: int = 1) -> dict:
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return {
+            "case": f"mujoco_{gains}_{variant}",
+            "error": "peer not available (pip install mujoco, into this venv)",
+        }
+    peer = _mujoco_module()
+    peer.run(0.2, 1e-3, gains, variant)  # warm up
+    out = min(
+        (peer.run(t_final, 1e-3, gains, variant) for _ in range(repeats)),
+        key=lambda r: r["wall_s"],
+    )
+    del out["q"], out["tau"]
+    out["peak_rss_mb"] = _peak_mb()
+    return out
+
+
+def case_mujoco_check(t_final: float) -> dict:
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return {"case": "mujoco_check", "error": "peer not available (pip install mujoco)"}
+    return {"case": "mujoco_check", **_mujoco_module().check(t_final, 1e-3)}
+
+
 def case_profile(t_final: float) -> dict:
     import cProfile
     import io
     import pstats
 
-    import puma_fuzzy as pf
-    from puma_fuzzy.control.controllers import fuzzy_ctc
-    from puma_fuzzy.sim.simulate import simulate
-
     robot = pf.load_puma()
-    ctrl = fuzzy_ctc(robot)
-    simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
+    ctrl = pf.fuzzy_ctc(robot)
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
     prof = cProfile.Profile()
     prof.enable()
-    simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
+    pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
     prof.disable()
     out = io.StringIO()
-    pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(12)
+    pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(14)
     return {"case": "single_fuzzy_profile", "profile": out.getvalue()}
 
 
-def case_batch(B: int, t_final: float, log: str, check: int, gains: str = "fuzzy") -> dict:
-    import numpy as np
-
-    from puma_fuzzy.control.controllers import classical_ctc, fuzzy_ctc
-    from puma_fuzzy.sim.batch import simulate_batch
-    from puma_fuzzy.sim.simulate import simulate
-
+def case_batch(
+    B: int,
+    t_final: float,
+    log: str = "metrics",
+    check: int = 0,
+    gains: str = "fuzzy",
+    integrator: str = "euler",
+    noise: bool = False,
+    workers: int | None = None,
+) -> dict:
     nominal, plants = _plants(B)
-    ctrl = fuzzy_ctc(nominal) if gains == "fuzzy" else classical_ctc(nominal)
+    ctrl = _controller(nominal, gains)
     kw = {
         "metrics": dict(log_every=0),
         "float32": dict(log_every=1, log_dtype=np.float32),
         "q64": dict(log_every=1, signals=("q",)),
     }[log]
-    simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, progress=False, workers=1)  # warm up
+    if noise:
+        kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
+    opts = dict(integrator=integrator, progress=False, workers=workers)
+    pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
     t0 = time.perf_counter()
-    res = simulate_batch(plants, ctrl, "paper", t_final, 1e-3, progress=False, **kw)
+    res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
     wall = time.perf_counter() - t0
     steps = res.n_steps
+    name = f"batch{B}_{gains}" + ("" if integrator == "euler" else f"_{integrator}")
+    name += ("_noise" if noise else "") + f"_{log}" + ("" if workers is None else f"_w{workers}")
     out = {
-        "case": f"batch_{gains}_{log}",
+        "case": name,
         "plants": B,
         "steps": steps,
         "wall_s": wall,
@@ -145,28 +224,22 @@ def case_batch(B: int, t_final: float, log: str, check: int, gains: str = "fuzzy
         "log_mb": res.memory_bytes() / 1e6,
         "workers": res.meta["workers"],
         "method": res.meta["method"],
-        "controller_method": res.meta["controller_method"],
+        "diverged": int(np.count_nonzero(res.diverged)),
+        "median_rms_error_deg": float(np.degrees(np.median(res.metrics["rms_error"]))),
     }
     if check:
         worst = 0.0
         idx = np.linspace(0, B - 1, check).round().astype(int)
         for i in idx:
-            single = simulate(plants[i], ctrl, "paper", t_final, 1e-3, progress=False)
+            single = pf.simulate(plants[i], ctrl, "paper", t_final, 1e-3, progress=False)
             if "q" in res.signals and res.q.dtype == np.float64:
                 worst = max(worst, float(np.abs(res.q[:, i] - single.q).max()))
             else:  # compare the full-rate metrics (float64) with the single run's
-                from puma_fuzzy.results.metrics import compute_metrics
-
-                m = compute_metrics(single)
-                for name in ("rms_error", "max_error", "iae", "peak_torque"):
-                    ref = getattr(m, name)
-                    worst = max(
-                        worst,
-                        float(
-                            np.abs(res.metrics[name][i] - ref).max()
-                            / max(np.abs(ref).max(), 1e-300)
-                        ),
-                    )
+                m = pf.compute_metrics(single)
+                for key in ("rms_error", "max_error", "iae", "peak_torque"):
+                    ref = getattr(m, key)
+                    dev = np.abs(res.metrics[key][i] - ref).max() / max(np.abs(ref).max(), 1e-300)
+                    worst = max(worst, float(dev))
         out["checked_plants"] = int(idx.size)
         out["max_deviation_vs_single"] = worst
     out["peak_rss_mb"] = _peak_mb()
@@ -219,7 +292,14 @@ def case_engine(B: int) -> dict:
     return out
 
 
-CASES = {"single": case_single, "profile": case_profile, "batch": case_batch, "engine": case_engine}
+CASES = {
+    "single": case_single,
+    "mujoco": case_mujoco,
+    "mujoco_check": case_mujoco_check,
+    "profile": case_profile,
+    "batch": case_batch,
+    "engine": case_engine,
+}
 
 
 # ---------------------------------------------------------------------------- driver
@@ -228,35 +308,31 @@ def _child(name: str, **kwargs) -> dict:
     load = os.getloadavg()[0]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
-        return {"case": name, "error": proc.stderr.strip().splitlines()[-1:] or ["?"]}
+        tail = proc.stderr.strip().splitlines()[-1:] or ["?"]
+        return {"case": kwargs.get("label", name), "error": tail[0]}
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     out["load_before"] = round(load, 2)
     return out
 
 
-def _peer(rtb_python: str | None, t_final: float, dof: int) -> dict:
+def _peer(rtb_python: str | None, t_final: float, dof: int, repeats: int = 1) -> dict:
+    case = f"rtb_puma560_{dof}dof"
     if not rtb_python:
         return {
-            "case": f"rtb_puma560_{dof}dof",
+            "case": case,
             "error": "peer not available (pass --rtb-python "
             "PATH or set RTB_PYTHON to a venv with roboticstoolbox-python)",
         }
-    cmd = [
-        rtb_python,
-        os.path.join(HERE, "_rtb_peer.py"),
-        "--t-final",
-        str(t_final),
-        "--dof",
-        str(dof),
-    ]
+    cmd = [rtb_python, os.path.join(HERE, "_rtb_peer.py"), "--t-final", str(t_final)]
+    cmd += ["--dof", str(dof), "--repeats", str(repeats)]
     load = os.getloadavg()[0]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as exc:
-        return {"case": f"rtb_puma560_{dof}dof", "error": f"peer not available: {exc}"}
+        return {"case": case, "error": f"peer not available: {exc}"}
     if proc.returncode != 0:
         tail = proc.stderr.strip().splitlines()[-1:] or ["?"]
-        return {"case": f"rtb_puma560_{dof}dof", "error": f"peer not available: {tail[0]}"}
+        return {"case": case, "error": f"peer not available: {tail[0]}"}
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     out["load_before"] = round(load, 2)
     return out
@@ -264,8 +340,8 @@ def _peer(rtb_python: str | None, t_final: float, dof: int) -> dict:
 
 def _line(r: dict) -> str:
     if "error" in r:
-        return f"  {r['case']:<26} {r['error']}"
-    parts = [f"  {r['case']:<26}"]
+        return f"  {r['case']:<34} {r['error']}"
+    parts = [f"  {r['case']:<34}"]
     for key, fmt in (
         ("steps_per_s", "{:>10,.0f} steps/s"),
         ("plant_steps_per_s", "{:>12,.0f} plant-steps/s"),
@@ -278,6 +354,56 @@ def _line(r: dict) -> str:
         if key in r:
             parts.append(fmt.format(r[key]))
     return "  ".join(parts)
+
+
+def _rounds(specs: list, rounds: int, key: str) -> dict[str, list[dict]]:
+    """Run the cases of ``specs`` (label, thunk) interleaved ``rounds`` times; print each round."""
+    runs: dict[str, list[dict]] = {label: [] for label, _ in specs}
+    for r in range(rounds):
+        for label, thunk in specs:
+            res = thunk()
+            res["label"] = label
+            runs[label].append(res)
+        print(
+            f"  round {r + 1}: "
+            + ", ".join(
+                f"{label} "
+                + (f"{x[-1][key]:,.0f}" if key in x[-1] else "n/a")
+                + f" (load {x[-1].get('load_before', float('nan')):.2f})"
+                for label, x in runs.items()
+            ),
+            flush=True,
+        )
+    return runs
+
+
+def _median(runs: list[dict], key: str) -> dict:
+    """The first run with ``key`` replaced by the median over the runs (and their spread)."""
+    ok = [x for x in runs if key in x]
+    if not ok:
+        return dict(runs[-1])
+    out = dict(ok[0])
+    out[key] = statistics.median(x[key] for x in ok)
+    out["wall_s"] = statistics.median(x["wall_s"] for x in ok)
+    out["all_" + key] = [x[key] for x in ok]
+    out["load_before"] = statistics.median(x["load_before"] for x in ok)
+    out["rounds"] = len(ok)
+    return out
+
+
+def _ratio(runs: dict, num: str, den: str, key: str, invert: bool = False) -> float | None:
+    """Median over rounds of runs[num][i][key] / runs[den][i][key] (den/num with invert)."""
+    vals = []
+    for a, b in zip(runs.get(num, []), runs.get(den, []), strict=False):
+        if key in a and key in b:
+            vals.append(b[key] / a[key] if invert else a[key] / b[key])
+    return statistics.median(vals) if vals else None
+
+
+def _print_median(med: dict, key: str) -> None:
+    spread = med.get("all_" + key, [])
+    extra = f"  (median of {', '.join(f'{x:,.0f}' for x in spread)})" if len(spread) > 1 else ""
+    print(_line(med) + extra, flush=True)
 
 
 def main() -> int:
@@ -297,85 +423,125 @@ def main() -> int:
         print(json.dumps(CASES[args.case](**json.loads(args.kwargs))))
         return 0
 
-    t_single = 2.0 if args.quick else 10.0
-    B = 200 if args.quick else 1000
-    t_batch = 2.0 if args.quick else 10.0
-    reps = 1 if args.quick else 3
+    quick = args.quick
+    t_single = 2.0 if quick else 10.0
+    B = 200 if quick else 1000
+    t_batch = 2.0 if quick else 10.0  # the headline batch (Euler, fuzzy)
+    t_var = 1.0 if quick else 5.0  # fixed gains, noise, user controller
+    t_rk4 = 1.0 if quick else 2.0
+    t_small = 1.0 if quick else 2.0
+    rounds = 1 if quick else 5
+    batch_rounds = 1 if quick else 3
+    small_rounds = 1 if quick else 3
     print(
-        f"bench_simulation: Puma 3 joints, dt = 1 ms, {os.cpu_count()} cores"
-        f"{' (quick)' if args.quick else ''}"
+        f"bench_simulation: Puma 3 joints, dt = 1 ms, {os.cpu_count()} cores, numpy "
+        f"{np.__version__}{' (quick)' if quick else ''}"
     )
-    results = []
-    # The cores are shared and their speed drifts by tens of percent within minutes, so the
-    # single runs and the peer are interleaved in rounds; medians and per-round ratios count.
-    rounds = 1 if args.quick else 5
+    results: list[dict] = []
+    ratios: dict[str, float | None] = {}
+    ts = t_single
+    rep = 1 if quick else 3  # runs in each child of a round; the fastest counts
+
+    # ---- 1. single run and its peers ----------------------------------------------------
     print(
-        f"single simulation (simulate, every step logged) and the peer (Robotics Toolbox for "
-        f"Python, manual loop, own rne/accel), {rounds} interleaved rounds:"
+        f"single simulation ({ts:g} s, every step logged) and the peers (MuJoCo Python loop, "
+        f"same URDF, same fuzzy scheduler; RTB manual loop, its own Puma560, fixed gains), "
+        f"{rounds} interleaved rounds, each the best of {rep} runs, steps/s:"
     )
-    per_round: dict[str, list[dict]] = {}
-    for r in range(rounds):
-        for kind in ("fuzzy", "fixed"):
-            res = _child("single", kind=kind, integrator="euler", t_final=t_single, repeats=1)
-            per_round.setdefault(res["case"], []).append(res)
-        res = _peer(args.rtb_python, t_single, 3)
-        per_round.setdefault(res["case"], []).append(res)
-        print(
-            f"  round {r + 1}: "
-            + ", ".join(
-                f"{case} {runs[-1].get('steps_per_s', float('nan')):,.0f}"
-                for case, runs in per_round.items()
-            ),
-            flush=True,
-        )
-    ratios: dict[str, list[float]] = {"fuzzy_vs_rtb": [], "fuzzy_over_fixed_time": []}
-    for i in range(rounds):
-        fz_i = per_round["single_fuzzy_euler"][i].get("steps_per_s")
-        fx_i = per_round["single_fixed_euler"][i].get("steps_per_s")
-        rt_i = per_round.get("rtb_puma560_3dof", [{}])[i].get("steps_per_s")
-        if fz_i and rt_i:
-            ratios["fuzzy_vs_rtb"].append(fz_i / rt_i)
-        if fz_i and fx_i:
-            ratios["fuzzy_over_fixed_time"].append(fx_i / fz_i)
-    for runs in per_round.values():
-        ok = [x for x in runs if "steps_per_s" in x]
-        if not ok:
-            results.append(runs[-1])
-        else:
-            med = dict(ok[0])
-            med["steps_per_s"] = statistics.median(x["steps_per_s"] for x in ok)
-            med["wall_s"] = statistics.median(x["wall_s"] for x in ok)
-            med["rounds"] = len(ok)
-            results.append(med)
-        print(_line(results[-1]) + ("  (median)" if len(runs) > 1 else ""), flush=True)
-    results.append({"case": "ratios", **{k: statistics.median(v) for k, v in ratios.items() if v}})
-    results.append(_child("single", kind="fuzzy", integrator="rk4", t_final=t_single, repeats=reps))
-    print(_line(results[-1]), flush=True)
-    results.append(_peer(args.rtb_python, t_single, 6))
-    print(_line(results[-1]), flush=True)
-    batch_rounds = 1 if args.quick else 3
-    print(
-        f"batch ({B} plants, distinct parameters, fuzzy CTC, {t_batch:g} s; metrics-only cases: "
-        f"median of {batch_rounds} interleaved rounds):"
-    )
-    runs: dict[str, list[dict]] = {}
-    for _ in range(batch_rounds):
-        for gains in ("fuzzy", "fixed"):
-            res = _child("batch", B=B, t_final=t_batch, log="metrics", check=0, gains=gains)
-            runs.setdefault(res["case"], []).append(res)
-    for case_runs in runs.values():
-        ok = [x for x in case_runs if "plant_steps_per_s" in x]
-        med = dict(ok[0]) if ok else case_runs[-1]
-        if ok:
-            med["plant_steps_per_s"] = statistics.median(x["plant_steps_per_s"] for x in ok)
-            med["wall_s"] = statistics.median(x["wall_s"] for x in ok)
-            med["all_plant_steps_per_s"] = [x["plant_steps_per_s"] for x in ok]
+    specs = [
+        (
+            "fuzzy",
+            lambda: _child("single", kind="fuzzy", integrator="euler", t_final=ts, repeats=rep),
+        ),
+        (
+            "fixed",
+            lambda: _child("single", kind="fixed", integrator="euler", t_final=ts, repeats=rep),
+        ),
+        (
+            "mujoco",
+            lambda: _child("mujoco", gains="fuzzy", variant="step12", t_final=ts, repeats=rep),
+        ),
+        (
+            "mujoco_inv",
+            lambda: _child("mujoco", gains="fuzzy", variant="inverse", t_final=ts, repeats=rep),
+        ),
+        ("rtb", lambda: _peer(args.rtb_python, ts, 3, rep)),
+    ]
+    runs = _rounds(specs, rounds, "steps_per_s")
+    single = {label: _median(x, "steps_per_s") for label, x in runs.items()}
+    for med in single.values():
         results.append(med)
-        spread = ", ".join(f"{x:,.0f}" for x in med.get("all_plant_steps_per_s", []))
-        print(_line(med) + (f"  (median of {spread})" if len(ok) > 1 else ""), flush=True)
+        _print_median(med, "steps_per_s")
+    ratios["fuzzy_over_fixed_time"] = _ratio(runs, "fuzzy", "fixed", "steps_per_s", invert=True)
+    ratios["fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_s")
+    ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
+    ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
+    rk4 = _child("single", kind="fuzzy", integrator="rk4", t_final=ts, repeats=1 if quick else 3)
+    results.append(rk4)
+    print(_line(rk4), flush=True)
+    results.append(_peer(args.rtb_python, ts, 6))
+    print(_line(results[-1]), flush=True)
+    chk = _child("mujoco_check", t_final=ts)
+    results.append(chk)
+    if "error" in chk:
+        print(_line(chk))
+    else:
+        print(
+            f"  MuJoCo vs simulate, fuzzy CTC {ts:g} s: max |q diff| "
+            f"{chk['step12']['max_diff_deg']:.1e} deg (mj_step1/2 loop), "
+            f"{chk['inverse']['max_diff_deg']:.1e} deg (mj_inverse + mj_step), "
+            f"max |tau diff| {chk['step12']['max_tau_diff_rel']:.1e} of max |tau|"
+        )
+        fr = chk["free"]
+        print(
+            f"  MuJoCo vs simulate, zero torque (falling under gravity and friction) "
+            f"{fr['t_final']:g} s: max |q diff| {fr['max_diff_deg']:.1e} deg over a travel of "
+            f"{fr['max_travel_deg']:.0f} deg"
+        )
+
+    # ---- 2. 1000 distinct plants ----------------------------------------------------------
+    print(
+        f"batch ({B} plants, distinct parameters, metrics only, workers auto; fuzzy Euler "
+        f"{t_batch:g} s, fixed/noise/user {t_var:g} s, RK4 {t_rk4:g} s), {batch_rounds} "
+        "interleaved rounds, plant-steps/s:"
+    )
+    bspecs = [
+        ("fuzzy", lambda: _child("batch", B=B, t_final=t_batch)),
+        ("fixed", lambda: _child("batch", B=B, t_final=t_var, gains="fixed")),
+        ("fuzzy_rk4", lambda: _child("batch", B=B, t_final=t_rk4, integrator="rk4")),
+        ("fuzzy_noise", lambda: _child("batch", B=B, t_final=t_var, noise=True)),
+        ("user", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+    ]
+    bruns = _rounds(bspecs, batch_rounds, "plant_steps_per_s")
+    batch = {label: _median(x, "plant_steps_per_s") for label, x in bruns.items()}
+    for med in batch.values():
+        results.append(med)
+        _print_median(med, "plant_steps_per_s")
+    ratios["batch_fuzzy_over_fixed_time"] = _ratio(
+        bruns, "fuzzy", "fixed", "plant_steps_per_s", invert=True
+    )
+    logged = {}
     for log, check in (("q64", 4), ("float32", 0)):
-        results.append(_child("batch", B=B, t_final=t_batch, log=log, check=check, gains="fuzzy"))
-        print(_line(results[-1]), flush=True)
+        logged[log] = _child("batch", B=B, t_final=t_batch, log=log, check=check)
+        results.append(logged[log])
+        print(_line(logged[log]), flush=True)
+
+    # ---- 3. small batches, one process ---------------------------------------------------
+    print(
+        f"small batches (fuzzy CTC, {t_small:g} s, metrics only, workers=1), {small_rounds} "
+        "interleaved rounds, plant-steps/s:"
+    )
+    sspecs = [
+        (f"B={b}", lambda b=b: _child("batch", B=b, t_final=t_small, workers=1))
+        for b in (24, 96, 192)
+    ]
+    sruns = _rounds(sspecs, small_rounds, "plant_steps_per_s")
+    small = {label: _median(x, "plant_steps_per_s") for label, x in sruns.items()}
+    for med in small.values():
+        results.append(med)
+        _print_median(med, "plant_steps_per_s")
+
+    # ---- 4. engine -------------------------------------------------------------------------
     print(f"engine (forward dynamics of {B} distinct plants, one step):")
     eng = _child("engine", B=B)
     results.append(eng)
@@ -396,65 +562,78 @@ def main() -> int:
             f"{eng['naive_pool_relerr']:.1e}  (WRONG: model picked by thread)"
         )
     if args.profile:
-        prof = _child("profile", t_final=t_single)
+        prof = _child("profile", t_final=ts)
         print(prof.get("profile", prof))
+    results.append({"case": "ratios", **ratios})
 
-    # ---- verdicts -------------------------------------------------------------------
-    by = {r["case"]: r for r in results}
-    print("targets (issue 6):")
+    # ---- verdicts -------------------------------------------------------------------------
+    print(f"targets (issue 9; load average now {os.getloadavg()[0]:.2f}):")
 
-    def verdict(label: str, value: float | None, target: float, fmt: str, higher=True) -> None:
+    def verdict(label: str, value, target: float | None, fmt: str, higher: bool = True) -> None:
         if value is None:
-            print(f"  {label:<44} n/a")
+            print(f"  {label:<48} {'n/a':>12}")
+            return
+        if target is None:
+            print(f"  {label:<48} {fmt.format(value):>12}  reported")
             return
         ok = value >= target if higher else value <= target
-        print(
-            f"  {label:<44} {fmt.format(value):>12}  target {'>=' if higher else '<='} "
-            f"{fmt.format(target)}  {'PASS' if ok else 'MISS'}"
-        )
+        word = "PASS" if ok else ("below target" if higher else "above target")
+        sign = ">=" if higher else "<="
+        print(f"  {label:<48} {fmt.format(value):>12}  target {sign} {fmt.format(target)}  {word}")
 
-    fz = by.get("single_fuzzy_euler", {}).get("steps_per_s")
-    ratio = by.get("ratios", {})
-    verdict("single fuzzy CTC, Euler (median steps/s)", fz, TARGET_SINGLE, "{:,.0f}")
+    sps, psps, n0 = "steps_per_s", "plant_steps_per_s", "{:,.0f}"
+    verdict("single fuzzy CTC, Euler, steps/s", single["fuzzy"].get(sps), TARGET_SINGLE, n0)
+    verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
     verdict(
-        "fuzzy time / fixed-gain time (median/round)",
-        ratio.get("fuzzy_over_fixed_time"),
+        "  fuzzy time / fixed-gain time",
+        ratios["fuzzy_over_fixed_time"],
         TARGET_RATIO_FIXED,
         "{:.2f}",
         higher=False,
     )
+    verdict("  MuJoCo step1/step2 loop, steps/s", single["mujoco"].get(sps), None, n0)
+    verdict("  fuzzy / MuJoCo step1/step2 loop (x)", ratios["fuzzy_vs_mujoco"], 1.0, "{:.2f}")
+    verdict("  MuJoCo mj_inverse + mj_step loop, steps/s", single["mujoco_inv"].get(sps), None, n0)
     verdict(
-        "fuzzy vs RTB 3-dof (x, median of rounds)",
-        ratio.get("fuzzy_vs_rtb"),
-        TARGET_VS_RTB,
-        "{:.1f}",
+        "  fuzzy / MuJoCo mj_inverse loop (x)", ratios["fuzzy_vs_mujoco_inverse"], None, "{:.2f}"
     )
-    bm = by.get("batch_fuzzy_metrics", {})
+    verdict("  RTB loop, steps/s", single["rtb"].get(sps), None, n0)
+    verdict("  fuzzy / RTB loop (x)", ratios["fuzzy_vs_rtb"], TARGET_VS_RTB, "{:.1f}")
+    verdict("  single fuzzy RK4, steps/s", rk4.get(sps), None, n0)
     verdict(
-        "batch plant-steps/s (metrics only)", bm.get("plant_steps_per_s"), TARGET_BATCH, "{:,.0f}"
+        "MuJoCo vs simulate, max |q diff| (deg)",
+        chk.get("step12", {}).get("max_diff_deg"),
+        TARGET_MUJOCO_DEG,
+        "{:.1e}",
+        higher=False,
     )
     verdict(
-        "  same with fixed gains (engine alone)",
-        by.get("batch_fixed_metrics", {}).get("plant_steps_per_s"),
-        TARGET_BATCH,
-        "{:,.0f}",
+        "  same, zero torque (free fall) (deg)",
+        chk.get("free", {}).get("max_diff_deg"),
+        TARGET_MUJOCO_DEG,
+        "{:.1e}",
+        higher=False,
     )
-    bq = by.get("batch_fuzzy_q64", {})
     verdict(
-        "batch vs single: max |q - q_single| (rad)",
-        bq.get("max_deviation_vs_single"),
+        f"batch {B} plants, fuzzy Euler, plant-steps/s", batch["fuzzy"].get(psps), TARGET_BATCH, n0
+    )
+    verdict("  fixed gains", batch["fixed"].get(psps), None, n0)
+    verdict("  fuzzy RK4", batch["fuzzy_rk4"].get(psps), None, n0)
+    verdict("  fuzzy with measurement noise", batch["fuzzy_noise"].get(psps), None, n0)
+    verdict("  user's numpy controller (sliding-mode CTC)", batch["user"].get(psps), None, n0)
+    verdict(
+        "  batch vs single: max |q - q_single| (rad)",
+        logged["q64"].get("max_deviation_vs_single"),
         TARGET_EQUAL,
         "{:.1e}",
         higher=False,
     )
-    b32 = by.get("batch_fuzzy_float32", {})
     verdict(
-        "batch every step float32: peak RSS (MB)",
-        b32.get("peak_rss_mb"),
-        2000,
-        "{:,.0f}",
-        higher=False,
+        "  every signal logged, float32: peak MB", logged["float32"].get("peak_rss_mb"), None, n0
     )
+    for label, med in small.items():
+        target = TARGET_SMALL if label == "B=192" else None
+        verdict(f"small batch {label}, workers=1, plant-steps/s", med.get(psps), target, n0)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)
