@@ -149,9 +149,6 @@ def test_figures_of_different_runs_differ(scenario_runs):
     a = _pixels(plot_figure3(scenario_runs["exact"], title="same title"))
     b = _pixels(plot_figure3(scenario_runs["disturbance"], title="same title"))
     assert a.shape != b.shape or np.abs(a.astype(int) - b.astype(int)).max(axis=-1).mean() > 0.01
-    a = _pixels(plot_torques(scenario_runs["exact"], title=""))
-    b = _pixels(plot_torques(scenario_runs["disturbance"], title=""))
-    assert not np.array_equal(a, b)
 
 
 def test_settling_band_is_drawn(runs):
@@ -324,3 +321,18 @@ def test_cli_version(capsys):
         cli.main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out.strip() == f"puma-fuzzy {puma_fuzzy.__version__}"
+
+
+def test_cli_disturbance_figures_differ_from_the_exact_ones(tmp_path):
+    from PIL import Image
+
+    from puma_fuzzy import cli
+
+    out = tmp_path / "out"
+    argv = ["compare", "--scenario", "exact", "--scenario", "disturbance", "--out", str(out)]
+    argv += ["--controllers", "ctc,fuzzy", "--no-equal-peak", "--t-final", "4", "-q"]
+    assert cli.main(argv) == 0
+    for kind in ("figure3", "figure3_all", "gains", "torques"):
+        a = np.asarray(Image.open(out / f"{kind}_exact.png").convert("RGB"), dtype=int)
+        b = np.asarray(Image.open(out / f"{kind}_disturbance.png").convert("RGB"), dtype=int)
+        assert a.shape != b.shape or np.abs(a - b).max(axis=-1).mean() > 0.005, kind
