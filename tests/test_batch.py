@@ -611,3 +611,21 @@ def test_concatenate_merges_chunks_in_plant_order(puma, plants):
         BatchResult.concatenate([parts[0], other])
     with pytest.raises(ConfigurationError, match="at least one BatchResult"):
         BatchResult.concatenate([])
+
+
+def test_a_vector_that_reads_both_per_joint_and_per_plant_is_refused(puma):
+    """B == n: a (B,) vector is ambiguous (per joint or per plant); (B, n) is asked for."""
+    scale = np.array([0.8, 1.0, 1.3])
+    kw = dict(progress=False, workers=1)
+    with pytest.raises(InputError, match=r"kp_scale has shape \(3,\), which reads both"):
+        simulate_batch([puma] * 3, classical_ctc(puma), "paper", 0.01, 1e-3, kp_scale=scale, **kw)
+    per_plant = np.repeat(scale[:, None], 3, axis=1)
+    res = simulate_batch(
+        [puma] * 3, classical_ctc(puma), "paper", 0.01, 1e-3, kp_scale=per_plant, **kw
+    )
+    np.testing.assert_allclose(res.Kp[0], 300.0 * per_plant)
+    # B != n: the shapes are not ambiguous and a (B,) vector is per plant
+    res4 = simulate_batch(
+        [puma] * 4, classical_ctc(puma), "paper", 0.01, 1e-3, kp_scale=[1, 2, 3, 4], **kw
+    )
+    np.testing.assert_allclose(res4.Kp[0][:, 0], [300, 600, 900, 1200])

@@ -65,8 +65,8 @@ class JointFriction:
         """F(v) for v of shape (n,) or (B, n), N m."""
         if self.model == "tanh":
             return self.Fv * v + self.Fc * np.tanh(v / self.velocity_scale)
-        if v.ndim == 2 and v.dtype == np.float64:
-            return _sign_friction(self.Fv, self.Fc, v)
+        if v.dtype == np.float64 and v.ndim in (1, 2):
+            return _sign_friction(self.Fv, self.Fc, v.reshape(-1, v.shape[-1])).reshape(v.shape)
         return self.Fv * v + self.Fc * np.sign(v)
 
     def rows(self, lo: int, hi: int) -> JointFriction:

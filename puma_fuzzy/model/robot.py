@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
 from .._validation import finite_array, per_joint, state_array
 from ..errors import InputError, ModelError
+from .friction import FRICTION_MODELS, JointFriction
 from .urdf_check import (
     MAX_DOF,
     MAX_JOINTS,
@@ -46,7 +46,6 @@ from .urdf_check import (
 #: example-robot-data names tested with this toolkit (any name of its loaders also works).
 EXAMPLE_ROBOTS = ("ur5", "panda", "double_pendulum")
 
-FRICTION_MODELS = ("sign", "tanh")
 
 #: Largest magnitude of any entry of q (rad or m), v (rad/s, m/s), a (rad/s^2) and tau
 #: (N m, N) accepted by the validated dynamics methods (see the module docstring).
@@ -57,20 +56,6 @@ def _readonly(x: Any) -> np.ndarray:
     arr = np.array(x, dtype=np.float64)
     arr.setflags(write=False)
     return arr
-
-
-@njit(cache=True)
-def _sign_friction(fv: np.ndarray, fc: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Fv v + Fc sign(v) for one state (n,), in one compiled call.
-
-    The same IEEE operations as ``fv * v + fc * np.sign(v)``: bitwise equal; NaN propagates.
-    """
-    out = np.empty_like(v)
-    for i in range(v.shape[0]):
-        x = v[i]
-        s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
-        out[i] = fv[i] * x + fc[i] * s
-    return out
 
 
 class Robot:
@@ -157,7 +142,7 @@ class Robot:
         self._data = model.createData()
         self._fv = np.array(self.viscous_friction)
         self._fc = np.array(self.coulomb_friction)
-        self._tanh = friction_model == "tanh"
+        self._friction_law = JointFriction(self._fv, self._fc, friction_model, scale)
 
     def __repr__(self) -> str:
         return (
@@ -176,12 +161,8 @@ class Robot:
         return pin.aba(self.model, self._data, q, v, tau)
 
     def _friction(self, v: np.ndarray) -> np.ndarray:
-        """F(v) = Fv v + Fc sign(v) (or Fc tanh(v / v_s)), no validation."""
-        if self._tanh:
-            return self._fv * v + self._fc * np.tanh(v / self.friction_velocity_scale)
-        if v.ndim == 1:
-            return _sign_friction(self._fv, self._fc, v)
-        return self._fv * v + self._fc * np.sign(v)
+        """F(v) = Fv v + Fc sign(v) (or Fc tanh(v / v_s)), no validation (model/friction.py)."""
+        return self._friction_law(v)
 
     # ------------------------------------------------------------------ validation helpers
 

@@ -42,6 +42,12 @@ _PROGRESS_SECONDS = 2.0  # show a progress bar when a run is expected to take lo
 def per_plant(name: str, value: Any, B: int, n: int, *, positive: bool = False) -> np.ndarray:
     """Scalar, (n,), (B,) or (B, n) -> (B, n) float64."""
     arr = finite_array(name, value)
+    if arr.ndim == 1 and B == n and B > 1:
+        raise InputError(
+            f"{name} has shape ({n},), which reads both as one value per joint and one per plant "
+            f"(B = n = {n}); pass shape ({B}, {n}): np.tile(x, ({B}, 1)) per joint, or "
+            "np.repeat(x[:, None], n, axis=1) per plant"
+        )
     if arr.ndim == 0:
         out = np.full((B, n), float(arr))
     elif arr.shape == (n,):
