@@ -30,11 +30,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ..errors import ConfigurationError
 from ..results.metrics import DEFAULT_BAND, DEFAULT_TRANSIENT
 from .disturbances import StepDisturbance
 from .simulate import CONTROL_MODES, INTEGRATORS, simulate
-from .trajectory import PaperTrajectory
+from .trajectory import PaperTrajectory, as_trajectory
 
 __all__ = ["SCENARIOS", "Scenario", "get_scenario", "scenario_names"]
 
@@ -57,7 +59,7 @@ class Scenario:
     integrator: str = "euler"
     control: str = "continuous"
     control_dt: float | None = None  # s, for control="zoh"
-    q0: Any = None  # rad; None: at rest at q = 0
+    q0: Any = None  # rad; None: at rest at q = 0; "reference": on the reference, q_d(0), v_d(0)
     v0: Any = None  # rad/s
     plant_mass_scale: float = 1.0
     plant_payload_mass: float = 0.0  # kg
@@ -113,8 +115,21 @@ class Scenario:
             payload_mass=self.plant_payload_mass,
         )
 
+    def initial_state(self) -> tuple[Any, Any]:
+        """(q0, v0) of the run: as given, or the reference at t = 0 for ``q0="reference"``."""
+        if isinstance(self.q0, str):
+            if self.q0 != "reference":
+                raise ConfigurationError(
+                    f"scenario {self.name!r}: q0 must be joint angles (rad), None or "
+                    f"'reference'; got {self.q0!r}"
+                )
+            q_d, v_d, _ = as_trajectory(self.trajectory)(0.0)
+            return np.asarray(q_d, dtype=float), np.asarray(v_d, dtype=float)
+        return self.q0, self.v0
+
     def run(self, controller: Any, plant: Any, *, quiet: bool = True) -> Any:
         """Simulate ``controller`` on ``plant`` with this scenario's settings."""
+        q0, v0 = self.initial_state()
         return simulate(
             plant,
             controller,
@@ -124,8 +139,8 @@ class Scenario:
             integrator=self.integrator,
             control=self.control,
             control_dt=self.control_dt,
-            q0=self.q0,
-            v0=self.v0,
+            q0=q0,
+            v0=v0,
             disturbance=self.disturbance,
             noise=self.noise,
             progress=False if quiet else None,
@@ -161,7 +176,10 @@ SCENARIOS: dict[str, Scenario] = {
     for s in (
         Scenario(
             "exact",
-            "Exact model: the controller's model is the plant, friction compensated.",
+            "Exact model, pure tracking: the controller's model is the plant (friction "
+            "compensated) and the arm starts on the reference (q_d(0), v_d(0)), so there is no "
+            "start-up transient; a CTC tracks to rounding, PD + G shows its tracking error.",
+            q0="reference",
         ),
         Scenario(
             "friction",
@@ -178,7 +196,9 @@ SCENARIOS: dict[str, Scenario] = {
         ),
         Scenario(
             "disturbance",
-            "External disturbance: exact model plus a step torque [8, 15, 3] N m from t = 3 s.",
+            "External disturbance: the exact-tracking scenario plus a step torque [8, 15, 3] N m "
+            "from t = 3 s (the response to it alone).",
+            q0="reference",
             disturbance=StepDisturbance([8.0, 15.0, 3.0], t_start=3.0),
         ),
         Scenario(
