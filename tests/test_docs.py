@@ -25,9 +25,7 @@ TIMEOUT = 180  # s per page; every page runs in a few seconds here
 FENCE = re.compile(r"^```python[^\n]*\n(.*?)^```", re.M | re.S)
 # Pages being rewritten elsewhere: skipped (with the reason) until their rewrite lands;
 # take them out of this table then. (batch.md's first block also runs 1000 plants for 10 s.)
-PENDING = {
-    "batch.md": "docs/batch.md is being rewritten by the lead (issue 11: undefined d1..d3, q0=...)"
-}
+PENDING: dict[str, str] = {}  # page name -> why its blocks are skipped for now
 
 
 def blocks(page: Path) -> list[tuple[int, str, bool]]:

@@ -744,7 +744,7 @@ class Viewer:
         for (t, q, q_d), label, offset, (p_act, p_des) in zip(
             checked, labels, offsets, paths, strict=True
         ):
-            self._new_group(label, offset)
+            self._new_group(label, [float(x) for x in offset])
             idx, tau = playback_indices(t, fps, speed)
             duration = max(duration, float(tau[-1]))
             shown = [(_Arm(self.vis, robot, f"{label}/arm", None), q)]
@@ -842,12 +842,12 @@ class Viewer:
         if labels is None:
             if single:
                 return ["robot"]
-            names = []
+            names: list[str] = []
             for i, r in enumerate(results):
                 meta = getattr(r, "meta", None) or {}
                 name = meta.get("label") or meta.get("controller")
                 ok = isinstance(name, str) and name and "/" not in name
-                names.append(name if ok else f"result_{i}")
+                names.append(str(name) if ok else f"result_{i}")
             if len(set(names)) != len(names):
                 names = [f"result_{i}" for i in range(len(results))]
             return names
