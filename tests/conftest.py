@@ -47,3 +47,10 @@ def panda():
     import puma_fuzzy
 
     return puma_fuzzy.load_robot("panda")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Browser and notebook tests belong to the slow tier (``-m "not slow"`` is the fast one)."""
+    for item in items:
+        if item.get_closest_marker("browser") or item.get_closest_marker("notebook"):
+            item.add_marker(pytest.mark.slow)

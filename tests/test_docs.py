@@ -25,6 +25,8 @@ TIMEOUT = 180  # s per page; every page runs in a few seconds here
 FENCE = re.compile(r"^```python[^\n]*\n(.*?)^```", re.M | re.S)
 # Pages being rewritten elsewhere: skipped (with the reason) until their rewrite lands;
 # take them out of this table then. (batch.md's first block also runs 1000 plants for 10 s.)
+pytestmark = pytest.mark.slow  # runs every block of the docs (about 20 s)
+
 PENDING: dict[str, str] = {}  # page name -> why its blocks are skipped for now
 
 

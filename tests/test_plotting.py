@@ -323,6 +323,7 @@ def test_cli_version(capsys):
     assert capsys.readouterr().out.strip() == f"puma-fuzzy {puma_fuzzy.__version__}"
 
 
+@pytest.mark.slow
 def test_cli_disturbance_figures_differ_from_the_exact_ones(tmp_path):
     from PIL import Image
 

@@ -445,6 +445,7 @@ def _gone(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ending", ["normal exit", "SIGTERM", "SIGKILL"])
 def test_no_server_process_or_port_survives_its_python(ending):
     """Whatever way the Python that started it ends, the server and its sockets go.
