@@ -54,6 +54,13 @@ def serial_kernels_only() -> None:
     _PARALLEL[0] = False
 
 
+def _same_shape_f64(arrays: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
+    """Float64 C-contiguous copies broadcast to one shape (the slow path of ``command``)."""
+    out = [np.ascontiguousarray(x, dtype=np.float64) for x in arrays]
+    shape = np.broadcast_shapes(*(x.shape for x in out))
+    return tuple(np.ascontiguousarray(np.broadcast_to(x, shape)) for x in out)
+
+
 def _parameter(name: str, value: Any, n: int) -> np.ndarray:
     """Scalar or (n,) -> (n,); (B, n) kept (per-row parameters); FuzzyError otherwise."""
     try:
@@ -338,10 +345,18 @@ class FuzzyGainScheduler(GainScheduler):
         """
         if self.n_rows is not None:
             return super().command(q, v, q_d, v_d, a_d)
-        arrays = [np.ascontiguousarray(x, dtype=np.float64) for x in (q, v, q_d, v_d, a_d)]
-        shape = np.broadcast_shapes(*(x.shape for x in arrays))
-        if any(x.shape != shape for x in arrays):
-            arrays = [np.ascontiguousarray(np.broadcast_to(x, shape)) for x in arrays]
+        arrays = (q, v, q_d, v_d, a_d)
+        shape = q.shape if type(q) is np.ndarray else None
+        for x in arrays:  # the simulator passes float64 C-contiguous arrays of one shape
+            if (
+                type(x) is not np.ndarray
+                or x.dtype is not _F64
+                or x.shape != shape
+                or not x.flags.c_contiguous
+            ):
+                arrays = _same_shape_f64(arrays)
+                shape = arrays[0].shape
+                break
         out = np.empty((3, *shape))
         q_, v_, qd_, vd_, ad_ = arrays
         code = K.command_serial(self._Fa, self._Ia, q_, v_, qd_, vd_, ad_, out)

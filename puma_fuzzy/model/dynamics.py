@@ -105,14 +105,14 @@ class RobotDynamics:
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations (B, n), rad/s^2, under torques tau (B, n), N m, friction included."""
-        return self._aba(q, v, tau - self.friction(v))
+        return self._aba(q, v, self.friction.added_to(tau, v, -1.0))
 
     def inverse_dynamics(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, friction: bool = True
     ) -> np.ndarray:
         """Torques (B, n), N m: M(q) a + C(q, v) v + G(q) (+ F(v))."""
         tau = self._rnea(q, v, a)
-        return tau + self.friction(v) if friction else tau
+        return self.friction.added_to(tau, v, 1.0) if friction else tau
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """G(q), (B, n), N m."""

@@ -65,9 +65,15 @@ class JointFriction:
         """F(v) for v of shape (n,) or (B, n), N m."""
         if self.model == "tanh":
             return self.Fv * v + self.Fc * np.tanh(v / self.velocity_scale)
-        if v.dtype == np.float64 and v.ndim in (1, 2):
-            return _sign_friction(self.Fv, self.Fc, v.reshape(-1, v.shape[-1])).reshape(v.shape)
+        if v.ndim == 2 and v.dtype == np.float64:
+            return _sign_friction(self.Fv, self.Fc, v, None, 0.0)
         return self.Fv * v + self.Fc * np.sign(v)
+
+    def added_to(self, tau: np.ndarray, v: np.ndarray, sign: float) -> np.ndarray:
+        """Return tau + sign * F(v) for (B, n) float64 arrays, in one compiled call."""
+        if self.model == "tanh" or v.ndim != 2:
+            return tau + sign * self(v)
+        return _sign_friction(self.Fv, self.Fc, v, tau, sign)
 
     def rows(self, lo: int, hi: int) -> JointFriction:
         """Coefficients of rows lo..hi-1 (itself for one shared model)."""
@@ -77,10 +83,11 @@ class JointFriction:
 
 
 @njit(cache=True)
-def _sign_friction(fv: np.ndarray, fc: np.ndarray, v: np.ndarray) -> np.ndarray:  # pragma: no cover
+def _sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
     """Fv v + Fc sign(v) for v (B, n), Fv and Fc (n,) or (B, n), in one compiled call.
 
     The same IEEE operations as ``Fv * v + Fc * np.sign(v)``: bitwise equal; NaN propagates.
+    With ``tau`` (B, n): tau + sign * F(v) instead (sign = +1 or -1).
     """
     out = np.empty_like(v)
     fv2 = fv.reshape(-1, v.shape[1])
@@ -91,5 +98,6 @@ def _sign_friction(fv: np.ndarray, fc: np.ndarray, v: np.ndarray) -> np.ndarray:
         for j in range(v.shape[1]):
             x = v[b, j]
             s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
-            out[b, j] = fv2[r, j] * x + fc2[r, j] * s
+            f = fv2[r, j] * x + fc2[r, j] * s
+            out[b, j] = f if tau is None else (tau[b, j] + f if sign > 0 else tau[b, j] - f)
     return out

@@ -122,6 +122,7 @@ def run_loop(
     stride = 2 if rk4 else 1
     h2, h6 = dt / 2, dt / 6
     one = B == 1
+    disturbed = bool(D.any())  # no disturbance: skip the addition (tau + 0 is tau)
     log_idx = loop.log_idx
     C = CHUNK
     buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
@@ -137,10 +138,10 @@ def run_loop(
     def ref(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if one:
             return Qd[i : i + 1], Vd[i : i + 1], Ad[i : i + 1]
-        return (
-            np.broadcast_to(Qd[i], (B, n)),
-            np.broadcast_to(Vd[i], (B, n)),
-            np.broadcast_to(Ad[i], (B, n)),
+        return (  # contiguous (B, n) copies: controllers get plain arrays
+            np.repeat(Qd[i : i + 1], B, axis=0),
+            np.repeat(Vd[i : i + 1], B, axis=0),
+            np.repeat(Ad[i : i + 1], B, axis=0),
         )
 
     def flush(k_last: int) -> None:
@@ -179,7 +180,7 @@ def run_loop(
                     tau = ctrl.command(t[k], q, v, qd, vd, ad)
                 g = ctrl.logged_gains()
                 Kp, Kv = (nan_gains, nan_gains) if g is None else g
-            a = plant.forward_dynamics(q, v, tau + D[i])
+            a = plant.forward_dynamics(q, v, tau + D[i] if disturbed else tau)
             bq[row] = q
             bv[row] = v
             ba[row] = a
@@ -208,7 +209,7 @@ def run_loop(
                         tau2 = ctrl.command(t[k] + h2, q2 + dq, v2 + dv, qd, vd, ad)
                     else:
                         tau2 = ctrl.command(t[k] + h2, q2, v2, qd, vd, ad)
-                a2 = plant.forward_dynamics(q2, v2, tau2 + D[i + 1])
+                a2 = plant.forward_dynamics(q2, v2, tau2 + D[i + 1] if disturbed else tau2)
                 q3 = q + h2 * v2
                 v3 = v + h2 * a2
                 tau3 = tau
@@ -217,7 +218,7 @@ def run_loop(
                         tau3 = ctrl.command(t[k] + h2, q3 + dq, v3 + dv, qd, vd, ad)
                     else:
                         tau3 = ctrl.command(t[k] + h2, q3, v3, qd, vd, ad)
-                a3 = plant.forward_dynamics(q3, v3, tau3 + D[i + 1])
+                a3 = plant.forward_dynamics(q3, v3, tau3 + D[i + 1] if disturbed else tau3)
                 q4 = q + dt * v3
                 v4 = v + dt * a3
                 tau4 = tau
@@ -227,7 +228,7 @@ def run_loop(
                         tau4 = ctrl.command(t[k + 1], q4 + dq, v4 + dv, qd, vd, ad)
                     else:
                         tau4 = ctrl.command(t[k + 1], q4, v4, qd, vd, ad)
-                a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2])
+                a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2] if disturbed else tau4)
                 qn = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
                 vn = v + h6 * (a + 2.0 * a2 + 2.0 * a3 + a4)
                 ok = _inside(qn, vn, lim)
