@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from puma_fuzzy.fuzzy import FuzzySystem, FuzzyVariable, Rule, Trapezoidal, triangular_partition
-from puma_fuzzy.fuzzy import _kernels as K
+from puma_fuzzy.fuzzy import kernels as K
 from puma_fuzzy.fuzzy import table as T
 
 

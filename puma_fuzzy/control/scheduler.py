@@ -28,9 +28,9 @@ import numpy as np
 from .._validation import per_joint
 from ..contracts import GainScheduler
 from ..errors import FuzzyError, InputError
-from ..fuzzy import _kernels as K
 from ..fuzzy.presets import paper_fis, zhao_fis
 from ..fuzzy.system import PARALLEL_THRESHOLD, FuzzySystem, _n_chunks
+from . import scheduler_kernels as K
 
 DEG = math.pi / 180.0  # rad per degree
 
@@ -345,8 +345,8 @@ class FuzzyGainScheduler(GainScheduler):
         """
         if self.n_rows is not None:
             return super().command(q, v, q_d, v_d, a_d)
-        arrays = (q, v, q_d, v_d, a_d)
-        shape = q.shape if type(q) is np.ndarray else None
+        arrays: tuple[np.ndarray, ...] = (q, v, q_d, v_d, a_d)
+        shape: tuple[int, ...] = q.shape if type(q) is np.ndarray else ()
         for x in arrays:  # the simulator passes float64 C-contiguous arrays of one shape
             if (
                 type(x) is not np.ndarray
@@ -355,7 +355,7 @@ class FuzzyGainScheduler(GainScheduler):
                 or not x.flags.c_contiguous
             ):
                 arrays = _same_shape_f64(arrays)
-                shape = arrays[0].shape
+                shape = tuple(arrays[0].shape)
                 break
         out = np.empty((3, *shape))
         q_, v_, qd_, vd_, ad_ = arrays

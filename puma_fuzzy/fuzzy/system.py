@@ -9,7 +9,7 @@ Inference (Mamdani): for an input vector x,
     u = int y A(y) dy / int A(y) dy             centroid (default, exact)
 
 The system is compiled once into flat arrays that numba kernels evaluate for a whole
-batch in one call (see ``_kernels.py``).
+batch in one call (see ``kernels.py``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import FuzzyError, InputError
-from . import _kernels as K
+from . import kernels as K
 from . import table as _table
 from .sets import Gaussian, MembershipFunction
 

@@ -33,7 +33,7 @@ keeps the general exact kernel (same values; ``FuzzySystem.tabulated`` is False 
 ``FuzzySystem.tabulation`` says why). Construction stays below about 0.5 s either way.
 """
 
-# F and I are a system's compiled float and int arrays (see _kernels.py).
+# F and I are a system's compiled float and int arrays (see kernels.py).
 # ruff: noqa: E741
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from . import _kernels as K
+from . import kernels as K
 
 #: accepted deviation of the fitted u from the exact kernel, relative to the output span
 TOL = 1e-13
@@ -260,7 +260,7 @@ def _fit_pieces(system, F, I, xa, xb, span):
 
 
 def build_table(system, F, I) -> np.ndarray | None:
-    """Table of the exact u(x) of a one-input system, laid out as ``_kernels`` reads it.
+    """Table of the exact u(x) of a one-input system, laid out as ``kernels`` reads it.
 
     Returns None when it cannot be built within the budget (then the general kernel stays in
     use); :func:`build` also says why.

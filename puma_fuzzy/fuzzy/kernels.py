@@ -1,4 +1,8 @@
-"""Numba kernels of the Mamdani engine (internal).
+"""Numba kernels of the Mamdani engine.
+
+The public primitives (``fire``, ``defuzz``, ``table_value``, ``scratch``, the header slots)
+are what other compiled code builds on (the gain scheduler's kernels in
+:mod:`puma_fuzzy.control.scheduler_kernels`); the rest is internal to the engine.
 
 A :class:`~puma_fuzzy.fuzzy.system.FuzzySystem` is compiled into two flat arrays: ``F``
 (float64 data) and ``I`` (int64 header, sizes, offsets and index tables). Slot names
@@ -148,7 +152,7 @@ def _fuzzify(F, I, v, x, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def _fire(F, I, x, mu, W):
+def fire(F, I, x, mu, W):
     """Fuzzify x into mu (all input sets) and fire the rules: W_k = max over rules -> k."""
     n_in = I[N_IN]
     for v in range(n_in):
@@ -545,7 +549,7 @@ def _defuzz_grid(F, I, W, agg):
 
 
 @njit(cache=True, error_model="numpy")
-def _defuzz(F, I, W, cand, agg):
+def defuzz(F, I, W, cand, agg):
     """Crisp output from the output strengths W; returns (value, status)."""
     if I[METHOD] == 0:
         area2, moment6, _ = _walk(F, I, W, cand, False, cand, cand)
@@ -560,7 +564,7 @@ def _defuzz(F, I, W, cand, agg):
 
 
 @njit(cache=True, error_model="numpy")
-def _table_value(F, I, x):
+def table_value(F, I, x):
     """u(x) of a tabulated one-input system (x inside the universe); (value, status).
 
     Piece i = [x_i, x_(i+1)) is found by a branch-free binary search; at a piece boundary
@@ -603,7 +607,7 @@ def walk_many(F, I, W, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _scratch(I):
+def scratch(I):
     """Work arrays x, mu, W, cand, agg (views of one allocation)."""
     n1 = I[N_IN]
     n2 = n1 + max(I[N_SETS], 1)
@@ -616,16 +620,16 @@ def _scratch(I):
 
 @njit(cache=True, error_model="numpy")
 def _evaluate_range(F, I, X, out, start, stop):
-    x, mu, W, cand, agg = _scratch(I)
+    x, mu, W, cand, agg = scratch(I)
     for i in range(start, stop):
         st = _prepare(F, I, X, i, x)
         if st != 0:
             return st, i
         if I[T_N] > 0:
-            val, st = _table_value(F, I, x[0])
+            val, st = table_value(F, I, x[0])
         else:
-            _fire(F, I, x, mu, W)
-            val, st = _defuzz(F, I, W, cand, agg)
+            fire(F, I, x, mu, W)
+            val, st = defuzz(F, I, W, cand, agg)
         if st != 0:
             return st, i
         out[i] = val
@@ -657,7 +661,7 @@ def evaluate_parallel(F, I, X, out, n_chunks):
 @njit(cache=True, error_model="numpy")
 def inspect(F, I, X, mu_out, w_rules, W_out):
     """Memberships (N, n_sets), rule strengths (N, n_rules), output strengths (N, K)."""
-    x, mu, W, cand, agg = _scratch(I)
+    x, mu, W, cand, agg = scratch(I)
     n_in = I[N_IN]
     ante = I[O_ANTE]
     prod = I[AND_OP] == 1
@@ -665,7 +669,7 @@ def inspect(F, I, X, mu_out, w_rules, W_out):
         st = _prepare(F, I, X, i, x)
         if st != 0:
             return st, i
-        _fire(F, I, x, mu, W)
+        fire(F, I, x, mu, W)
         for s in range(I[N_SETS]):
             mu_out[i, s] = mu[s]
         for k in range(I[N_OUT]):
@@ -696,153 +700,3 @@ def aggregate_vertices(F, I, W, vx, vy):
 def aggregate_grid(F, I, W, agg):
     """Aggregate sampled on the compiled grid (the samples the grid methods use)."""
     _grid_aggregate(F, I, W, agg)
-
-
-# ---- gain scheduler ---------------------------------------------------------------
-# P layout (floats): G1[n], G2[n], Kp_min[n], Kp_max[n], Kv_min[n], Kv_max[n], then
-# 8 trailers: kp_inputs, kv_inputs (0 e, 1 edot, 2 both), kp_map, kv_map (0 magnitude,
-# 1 linear), kp_lo, kp_hi, kv_lo, kv_hi (output ranges of the two systems).
-
-
-@njit(cache=True, error_model="numpy")
-def _gain(u, kmin, kmax, mapping, lo, hi):
-    if mapping == 0:
-        r = abs(u) / hi
-    else:
-        r = (u - lo) / (hi - lo)
-    if r < 0.0:
-        r = 0.0
-    elif r > 1.0:
-        r = 1.0
-    return kmin + (kmax - kmin) * r
-
-
-@njit(cache=True, error_model="numpy")
-def _schedule_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
-    xp_, mup, Wp, candp, aggp = _scratch(Ip)
-    xv_, muv, Wv, candv, aggv = _scratch(Iv)
-    t = 6 * n
-    kp_in = int(P[t])
-    kv_in = int(P[t + 1])
-    kp_map = int(P[t + 2])
-    kv_map = int(P[t + 3])
-    tp = kp_in != 2 and Ip[T_N] > 0  # tabulated one-input systems (table.py)
-    tv = kv_in != 2 and Iv[T_N] > 0
-    j = start % n - 1  # joint index of sample i (a counter: no division per sample)
-    for i in range(start, stop):
-        j += 1
-        j = 0 if j == n else j
-        e = ef[i]
-        d = df[i]
-        if not (math.isfinite(e) and math.isfinite(d)):
-            return 1, i
-        a = P[j] * e
-        xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
-        a = P[n + j] * d
-        xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
-        # Kp
-        if kp_in == 0:
-            xp_[0] = xe
-        elif kp_in == 1:
-            xp_[0] = xd
-        else:
-            xp_[0] = xe
-            xp_[1] = xd
-        if tp:
-            u, st = _table_value(Fp, Ip, xp_[0])
-        else:
-            _fire(Fp, Ip, xp_, mup, Wp)
-            u, st = _defuzz(Fp, Ip, Wp, candp, aggp)
-        if st != 0:
-            return st, i
-        Kp[i] = _gain(u, P[2 * n + j], P[3 * n + j], kp_map, P[t + 4], P[t + 5])
-        # Kv
-        if kv_in == 0:
-            xv_[0] = xe
-        elif kv_in == 1:
-            xv_[0] = xd
-        else:
-            xv_[0] = xe
-            xv_[1] = xd
-        if tv:
-            u, st = _table_value(Fv, Iv, xv_[0])
-        else:
-            _fire(Fv, Iv, xv_, muv, Wv)
-            u, st = _defuzz(Fv, Iv, Wv, candv, aggv)
-        if st != 0:
-            return st, i
-        Kv[i] = _gain(u, P[4 * n + j], P[5 * n + j], kv_map, P[t + 6], P[t + 7])
-    return 0, -1
-
-
-@njit(cache=True, error_model="numpy")
-def _unpack(Fa, Ia):
-    """Split the scheduler's packed arrays: Fa = Fp | Fv | P, Ia = sizes(6) | Ip | Iv."""
-    a = Ia[0]
-    b = a + Ia[1]
-    c = b + Ia[2]
-    d = 6 + Ia[3]
-    return Fa[:a], Ia[6:d], Fa[a:b], Ia[d : d + Ia[4]], Fa[b:c], Ia[5]
-
-
-@njit(cache=True, error_model="numpy")
-def schedule_serial(Fa, Ia, e, edot, out):
-    """Fill out (2, *e.shape) with (Kp, Kv) for contiguous e, edot of shape (n,) or (B, n).
-
-    Returns -1 when all is well, else 4 * (flat index) + status.
-    """
-    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
-    N = e.size
-    o = out.reshape(2 * N)
-    st, i = _schedule_range(Fp, Ip, Fv, Iv, e.reshape(N), edot.reshape(N), P, n, o[:N], o[N:], 0, N)
-    return -1 if st == 0 else 4 * i + st
-
-
-@njit(cache=True, error_model="numpy")
-def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
-    """Fused CTC command: gains and a_cmd = ad + Kv e' + Kp e in one call.
-
-    q, v, qd, vd, ad: C-contiguous float64 of one shape, (n,) or (B, n); out: (3, *shape).
-    out[1], out[2] = (Kp, Kv) for e = qd - q, e' = vd - v; out[0] = a_cmd (rad/s^2).
-    Same floating-point operations, in the same order, as the numpy law
-    ``(ad + Kv * ed) + Kp * e``. Returns -1, or 4 * (flat index) + status on a bad input.
-    """
-    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
-    N = q.size
-    e = (qd - q).reshape(N)
-    ed = (vd - v).reshape(N)
-    adf = ad.reshape(N)
-    o = out.reshape(3 * N)
-    a = o[:N]
-    Kp = o[N : 2 * N]
-    Kv = o[2 * N :]
-    st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, 0, N)
-    if st != 0:
-        return 4 * i + st
-    for j in range(N):
-        a[j] = adf[j] + Kv[j] * ed[j] + Kp[j] * e[j]
-    return -1
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def schedule_parallel(Fa, Ia, e, edot, out, n_chunks):
-    """Parallel version of schedule_serial for large batches."""
-    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
-    N = e.size
-    o = out.reshape(2 * N)
-    ef = e.reshape(N)
-    df = edot.reshape(N)
-    kpf = o[:N]
-    kvf = o[N:]
-    status = np.zeros(n_chunks, dtype=np.int64)
-    where = np.full(n_chunks, -1, dtype=np.int64)
-    for c in prange(n_chunks):
-        st, i = _schedule_range(
-            Fp, Ip, Fv, Iv, ef, df, P, n, kpf, kvf, c * N // n_chunks, (c + 1) * N // n_chunks
-        )
-        status[c] = st
-        where[c] = i
-    for c in range(n_chunks):
-        if status[c] != 0:
-            return 4 * where[c] + status[c]
-    return -1
