@@ -169,8 +169,8 @@ class ComputedTorqueController(Controller):
             Kp, Kv = self.gains(e, ed)
             a_cmd = a_d + Kv * ed + Kp * e
         self._last = (Kp, Kv)
-        model = self.model_for(q.shape[0])
-        return model.inverse_dynamics(q, v, a_cmd, friction=self.friction_compensation)
+        model = self.model if self.model is not None else self.model_for(q.shape[0])
+        return model.inverse_dynamics(q, v, a_cmd, self.friction_compensation)
 
     def logged_gains(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(Kp, Kv) of the last torque call."""

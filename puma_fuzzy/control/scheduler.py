@@ -345,18 +345,17 @@ class FuzzyGainScheduler(GainScheduler):
         """
         if self.n_rows is not None:
             return super().command(q, v, q_d, v_d, a_d)
-        arrays: tuple[np.ndarray, ...] = (q, v, q_d, v_d, a_d)
-        shape: tuple[int, ...] = q.shape if type(q) is np.ndarray else ()
-        for x in arrays:  # the simulator passes float64 C-contiguous arrays of one shape
-            if (
-                type(x) is not np.ndarray
-                or x.dtype is not _F64
-                or x.shape != shape
-                or not x.flags.c_contiguous
-            ):
-                arrays = _same_shape_f64(arrays)
-                shape = tuple(arrays[0].shape)
-                break
+        try:  # the simulator passes float64 arrays of one shape: one chained check
+            same = (
+                q.shape == v.shape == q_d.shape == v_d.shape == a_d.shape
+                and q.dtype == v.dtype == q_d.dtype == v_d.dtype == a_d.dtype == _F64
+            )
+        except AttributeError:
+            same = False
+        arrays: tuple[np.ndarray, ...] = (
+            (q, v, q_d, v_d, a_d) if same else _same_shape_f64((q, v, q_d, v_d, a_d))
+        )
+        shape = tuple(arrays[0].shape)
         out = np.empty((3, *shape))
         q_, v_, qd_, vd_, ad_ = arrays
         code = K.command_serial(self._Fa, self._Ia, q_, v_, qd_, vd_, ad_, out)

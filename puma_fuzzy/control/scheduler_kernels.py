@@ -120,7 +120,7 @@ def schedule_serial(Fa, Ia, e, edot, out):
 def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
     """Fused CTC command: gains and a_cmd = ad + Kv e' + Kp e in one call.
 
-    q, v, qd, vd, ad: C-contiguous float64 of one shape, (n,) or (B, n); out: (3, *shape).
+    q, v, qd, vd, ad: float64 of one shape, (n,) or (B, n), any layout; out: (3, *shape).
     out[1], out[2] = (Kp, Kv) for e = qd - q, e' = vd - v; out[0] = a_cmd (rad/s^2).
     Same floating-point operations, in the same order, as the numpy law
     ``(ad + Kv * ed) + Kp * e``. Returns -1, or 4 * (flat index) + status on a bad input.
@@ -129,7 +129,7 @@ def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
     N = q.size
     e = (qd - q).reshape(N)
     ed = (vd - v).reshape(N)
-    adf = ad.reshape(N)
+    adf = np.ascontiguousarray(ad).reshape(N)
     o = out.reshape(3 * N)
     a = o[:N]
     Kp = o[N : 2 * N]

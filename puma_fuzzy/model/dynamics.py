@@ -22,7 +22,7 @@ import pinocchio as pin
 
 from ..errors import ConfigurationError
 from .batch_dynamics import BatchDynamics
-from .friction import JointFriction
+from .friction import JointFriction, sign_friction
 
 __all__ = ["RobotDynamics"]
 
@@ -52,6 +52,7 @@ class RobotDynamics:
         options.setdefault("threads", 1)
         self._options = options
         self.friction = JointFriction.of(robots[:1] if shared else robots)
+        self._sign = self.friction.model == "sign"  # one compiled call per friction term
         self._model = robots[0].model
         self._data = self._model.createData()
         self._zero = np.zeros(n)
@@ -105,14 +106,29 @@ class RobotDynamics:
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations (B, n), rad/s^2, under torques tau (B, n), N m, friction included."""
-        return self._aba(q, v, self.friction.added_to(tau, v, -1.0))
+        f = self.friction
+        if self._sign:
+            tau = sign_friction(f.Fv, f.Fc, v, tau, -1.0)
+        else:
+            tau = f.added_to(tau, v, -1.0)
+        if q.shape[0] == 1:  # one row: Pinocchio directly (the single-run fast path)
+            return pin.aba(self._model, self._data, q[0], v[0], tau[0])[None, :]
+        return self._stacked(q.shape[0]).run_unchecked("aba", q, v, tau).copy()
 
     def inverse_dynamics(
         self, q: np.ndarray, v: np.ndarray, a: np.ndarray, friction: bool = True
     ) -> np.ndarray:
         """Torques (B, n), N m: M(q) a + C(q, v) v + G(q) (+ F(v))."""
-        tau = self._rnea(q, v, a)
-        return self.friction.added_to(tau, v, 1.0) if friction else tau
+        if q.shape[0] == 1:
+            tau = pin.rnea(self._model, self._data, q[0], v[0], a[0])[None, :]
+        else:
+            tau = self._stacked(q.shape[0]).run_unchecked("rnea", q, v, a).copy()
+        if not friction:
+            return tau
+        f = self.friction
+        if self._sign:
+            return sign_friction(f.Fv, f.Fc, v, tau, 1.0)
+        return f.added_to(tau, v, 1.0)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """G(q), (B, n), N m."""

@@ -18,7 +18,7 @@ from numba import njit
 
 from ..errors import ConfigurationError
 
-__all__ = ["FRICTION_MODELS", "JointFriction"]
+__all__ = ["FRICTION_MODELS", "JointFriction", "sign_friction"]
 
 FRICTION_MODELS = ("sign", "tanh")
 
@@ -66,14 +66,14 @@ class JointFriction:
         if self.model == "tanh":
             return self.Fv * v + self.Fc * np.tanh(v / self.velocity_scale)
         if v.ndim == 2 and v.dtype == np.float64:
-            return _sign_friction(self.Fv, self.Fc, v, None, 0.0)
+            return sign_friction(self.Fv, self.Fc, v, None, 0.0)
         return self.Fv * v + self.Fc * np.sign(v)
 
     def added_to(self, tau: np.ndarray, v: np.ndarray, sign: float) -> np.ndarray:
         """Return tau + sign * F(v) for (B, n) float64 arrays, in one compiled call."""
         if self.model == "tanh" or v.ndim != 2:
             return tau + sign * self(v)
-        return _sign_friction(self.Fv, self.Fc, v, tau, sign)
+        return sign_friction(self.Fv, self.Fc, v, tau, sign)
 
     def rows(self, lo: int, hi: int) -> JointFriction:
         """Coefficients of rows lo..hi-1 (itself for one shared model)."""
@@ -83,7 +83,7 @@ class JointFriction:
 
 
 @njit(cache=True)
-def _sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
+def sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
     """Fv v + Fc sign(v) for v (B, n), Fv and Fc (n,) or (B, n), in one compiled call.
 
     The same IEEE operations as ``Fv * v + Fc * np.sign(v)``: bitwise equal; NaN propagates.

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ..contracts import Controller
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
 
@@ -133,16 +134,23 @@ def run_loop(
     st = {"written": 0, "flushed": -1, "chunk_start": 0}
     divergence = None
     interrupted = False
+    any_diverged = False
     nan_gains = np.full((B, n), np.nan)
 
     def ref(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if one:
-            return Qd[i : i + 1], Vd[i : i + 1], Ad[i : i + 1]
         return (  # contiguous (B, n) copies: controllers get plain arrays
             np.repeat(Qd[i : i + 1], B, axis=0),
             np.repeat(Vd[i : i + 1], B, axis=0),
             np.repeat(Ad[i : i + 1], B, axis=0),
         )
+
+    # one plant: the reference rows are (1, n) views, taken without a function call
+    if one:
+        Qd1, Vd1, Ad1 = (x[:, None, :] for x in (Qd, Vd, Ad))  # (G, 1, n)
+    # command() is torque() plus the clip: call torque() itself when there is nothing to clip
+    # (and command() is the base class's)
+    plain = ctrl.tau_limit is None and type(ctrl).command is Controller.command
+    command = ctrl.torque if plain else ctrl.command
 
     def flush(k_last: int) -> None:
         s0 = st["chunk_start"]
@@ -172,12 +180,15 @@ def run_loop(
         while True:
             i = stride * k
             if k % hold == 0:
-                qd, vd, ad = ref(i)
+                if one:
+                    qd, vd, ad = Qd1[i], Vd1[i], Ad1[i]
+                else:
+                    qd, vd, ad = ref(i)
                 if noise is not None:
                     dq, dv = noise.next()
-                    tau = ctrl.command(t[k], q + dq, v + dv, qd, vd, ad)
+                    tau = command(t[k], q + dq, v + dv, qd, vd, ad)
                 else:
-                    tau = ctrl.command(t[k], q, v, qd, vd, ad)
+                    tau = command(t[k], q, v, qd, vd, ad)
                 g = ctrl.logged_gains()
                 Kp, Kv = (nan_gains, nan_gains) if g is None else g
             a = plant.forward_dynamics(q, v, tau + D[i] if disturbed else tau)
@@ -206,18 +217,18 @@ def run_loop(
                 if continuous:
                     qd, vd, ad = ref(i + 1)
                     if noise is not None:
-                        tau2 = ctrl.command(t[k] + h2, q2 + dq, v2 + dv, qd, vd, ad)
+                        tau2 = command(t[k] + h2, q2 + dq, v2 + dv, qd, vd, ad)
                     else:
-                        tau2 = ctrl.command(t[k] + h2, q2, v2, qd, vd, ad)
+                        tau2 = command(t[k] + h2, q2, v2, qd, vd, ad)
                 a2 = plant.forward_dynamics(q2, v2, tau2 + D[i + 1] if disturbed else tau2)
                 q3 = q + h2 * v2
                 v3 = v + h2 * a2
                 tau3 = tau
                 if continuous:
                     if noise is not None:
-                        tau3 = ctrl.command(t[k] + h2, q3 + dq, v3 + dv, qd, vd, ad)
+                        tau3 = command(t[k] + h2, q3 + dq, v3 + dv, qd, vd, ad)
                     else:
-                        tau3 = ctrl.command(t[k] + h2, q3, v3, qd, vd, ad)
+                        tau3 = command(t[k] + h2, q3, v3, qd, vd, ad)
                 a3 = plant.forward_dynamics(q3, v3, tau3 + D[i + 1] if disturbed else tau3)
                 q4 = q + dt * v3
                 v4 = v + dt * a3
@@ -225,9 +236,9 @@ def run_loop(
                 if continuous:
                     qd, vd, ad = ref(i + 2)
                     if noise is not None:
-                        tau4 = ctrl.command(t[k + 1], q4 + dq, v4 + dv, qd, vd, ad)
+                        tau4 = command(t[k + 1], q4 + dq, v4 + dv, qd, vd, ad)
                     else:
-                        tau4 = ctrl.command(t[k + 1], q4, v4, qd, vd, ad)
+                        tau4 = command(t[k + 1], q4, v4, qd, vd, ad)
                 a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2] if disturbed else tau4)
                 qn = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
                 vn = v + h6 * (a + 2.0 * a2 + 2.0 * a3 + a4)
@@ -253,7 +264,8 @@ def run_loop(
                     break
                 diverged |= bad
                 t_div[new] = t[k + 1]
-            if diverged.any():  # frozen plants keep their last good position, at rest
+                any_diverged = True
+            if any_diverged:  # frozen plants keep their last good position, at rest
                 qn[diverged] = q[diverged]
                 vn[diverged] = 0.0
             q, v = qn, vn
