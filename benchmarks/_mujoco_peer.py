@@ -91,7 +91,7 @@ def run(t_final: float, dt: float, gains: str = "fuzzy", variant: str = "step12"
     bias, applied = d.qfrc_bias, d.qfrc_applied
     step1, step2, mulM = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_mulM
     sign = np.sign
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if variant == "step12":
         for k in range(N + 1):
             step1(m, d)  # M(q_k), bias C v + G at (q_k, v_k)
@@ -136,12 +136,13 @@ def run(t_final: float, dt: float, gains: str = "fuzzy", variant: str = "step12"
             LT[k] = tau
             LKP[k] = Kp
             LKV[k] = Kv
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {
         "case": f"mujoco_{gains}_{variant}",
         "steps": N,
         "wall_s": wall,
         "steps_per_s": N / wall,
+        "steps_per_cpu_s": N / cpu,
         "mujoco_version": mujoco.__version__,
         "q": LQ,
         "tau": LT,

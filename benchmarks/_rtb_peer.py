@@ -59,18 +59,18 @@ def main() -> None:
         Qd[k, :3], Vd[k, :3], Ad[k, :3] = qd, vd, ad
     Kp, Kv, dt = 300.0, 35.0, args.dt
     LQ, LV, LA, LT = (np.empty((N + 1, n)) for _ in range(4))
-    wall = np.inf
+    wall = cpu = np.inf
     for _ in range(max(1, args.repeats)):
         q = np.zeros(n)
         v = np.zeros(n)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for k in range(N + 1):
             tau = robot.rne(q, v, Ad[k] + Kv * (Vd[k] - v) + Kp * (Qd[k] - q))
             a = robot.accel(q, v, tau)
             LQ[k], LV[k], LA[k], LT[k] = q, v, a, tau
             v = v + dt * a
             q = q + dt * v
-        wall = min(wall, time.perf_counter() - t0)
+        wall, cpu = min((wall, cpu), (time.perf_counter() - t0, time.process_time() - c0))
     err = np.abs(Qd[-1, :3] - LQ[-1, :3]).max()
     print(
         json.dumps(
@@ -79,6 +79,7 @@ def main() -> None:
                 "steps": N,
                 "wall_s": wall,
                 "steps_per_s": N / wall,
+                "steps_per_cpu_s": N / cpu,
                 "final_error_rad": float(err),
                 "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 "rtb_version": rtb.__version__,

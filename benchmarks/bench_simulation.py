@@ -15,7 +15,8 @@ A missing peer prints "peer not available". Every case runs in a fresh subproces
 peak memory (``ru_maxrss``) is its own. The machine's 1-minute load average is printed with
 every case: the figures assume idle cores (other processes on a 2-core machine take their
 share from every case), so figures are medians over interleaved rounds and ratios are medians
-of per-round ratios.
+of per-round ratios. Beside each wall-clock rate, the "on-CPU" rate divides the same count
+by the CPU time of the run (per worker): what the run would do with its cores to itself.
 
 Cases (issue 9):
 
@@ -94,6 +95,13 @@ def _peak_mb() -> float:
     return (own + kids) / 1024.0
 
 
+def _cpu() -> float:
+    """CPU seconds (user + system) of this process and its reaped children (forked workers)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _plants(B: int, seed: int = 6):
     nominal = pf.load_puma()
     u = pf.PlantUncertainty(
@@ -121,18 +129,19 @@ def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dic
     robot = pf.load_puma()
     ctrl = _controller(robot, kind)
     pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, progress=False)  # warm
-    walls = []
+    times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, progress=False)
-        walls.append(time.perf_counter() - t0)
+        times.append((time.perf_counter() - t0, _cpu() - c0))
     steps = r.n_samples - 1
-    wall = min(walls)
+    wall, cpu = min(times)
     return {
         "case": f"single_{kind}_{integrator}",
         "steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / wall,
+        "steps_per_cpu_s": steps / cpu,
         "peak_rss_mb": _peak_mb(),
     }
 
@@ -188,6 +197,66 @@ def case_profile(t_final: float) -> dict:
     return {"case": "single_fuzzy_profile", "profile": out.getvalue()}
 
 
+def case_breakdown(t_final: float, reps: int = 20000) -> dict:
+    """Microseconds per call of what one step of the single fuzzy run calls (B = 1 arrays).
+
+    The step itself is the wall time of ``simulate`` over its steps; what is left after the
+    controller and the plant is the loop: logging, the Euler update, the divergence check,
+    the chunked metrics.
+    """
+    import pinocchio as pin
+
+    from puma_fuzzy.model.dynamics import RobotDynamics
+
+    robot = pf.load_puma()
+    m, d = robot.model, robot.model.createData()
+    model = RobotDynamics.shared(robot)
+    fuzzy = pf.fuzzy_ctc(robot).bind(model)
+    fixed = pf.classical_ctc(robot).bind(model)
+    sched = pf.paper_scheduler()
+    rng = np.random.default_rng(1)
+    q, v, qd, vd, ad, tau = (rng.uniform(-0.5, 0.5, (1, 3)) for _ in range(6))
+    e, ed = qd - q, vd - v
+    calls = {
+        "pin.rnea, bare": lambda: pin.rnea(m, d, q[0], v[0], ad[0]),
+        "pin.aba, bare": lambda: pin.aba(m, d, q[0], v[0], tau[0]),
+        "scheduler.gains(e, edot)": lambda: sched.gains(e, ed),
+        "fuzzy CTC: controller.command": lambda: fuzzy.command(0.0, q, v, qd, vd, ad),
+        "fixed CTC: controller.command": lambda: fixed.command(0.0, q, v, qd, vd, ad),
+        "plant: forward_dynamics (aba + friction)": lambda: model.forward_dynamics(q, v, tau),
+        "friction F(v)": lambda: model.friction(v),
+        "one numpy op on (1, 3), q + dt * v": lambda: q + 1e-3 * v,
+    }
+    out: dict = {"case": "breakdown", "us": {}}
+    for name, fn in calls.items():
+        fn()
+        best = min(timeit_once(fn, reps) for _ in range(5))
+        out["us"][name] = best * 1e6
+    ctrl = pf.fuzzy_ctc(robot)
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
+        walls.append(time.perf_counter() - t0)
+    step = min(walls) / (r.n_samples - 1) * 1e6
+    out["us"]["whole step of simulate (fuzzy CTC)"] = step
+    us = out["us"]
+    rest = (
+        step - us["fuzzy CTC: controller.command"] - us["plant: forward_dynamics (aba + friction)"]
+    )
+    out["us"]["rest of the loop (log, Euler, checks, metrics)"] = rest
+    return out
+
+
+def timeit_once(fn, reps: int) -> float:
+    """Seconds per call of fn over reps calls."""
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    return (time.perf_counter() - t0) / reps
+
+
 def case_batch(
     B: int,
     t_final: float,
@@ -209,9 +278,9 @@ def case_batch(
         kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
     opts = dict(integrator=integrator, progress=False, workers=workers)
     pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
     steps = res.n_steps
     name = f"batch{B}_{gains}" + ("" if integrator == "euler" else f"_{integrator}")
     name += ("_noise" if noise else "") + f"_{log}" + ("" if workers is None else f"_w{workers}")
@@ -221,6 +290,8 @@ def case_batch(
         "steps": steps,
         "wall_s": wall,
         "plant_steps_per_s": B * steps / wall,
+        # on-CPU rate: over the CPU time of this process and its workers, per worker
+        "plant_steps_per_cpu_s": B * steps * res.meta["workers"] / cpu,
         "log_mb": res.memory_bytes() / 1e6,
         "workers": res.meta["workers"],
         "method": res.meta["method"],
@@ -297,6 +368,7 @@ CASES = {
     "mujoco": case_mujoco,
     "mujoco_check": case_mujoco_check,
     "profile": case_profile,
+    "breakdown": case_breakdown,
     "batch": case_batch,
     "engine": case_engine,
 }
@@ -345,6 +417,8 @@ def _line(r: dict) -> str:
     for key, fmt in (
         ("steps_per_s", "{:>10,.0f} steps/s"),
         ("plant_steps_per_s", "{:>12,.0f} plant-steps/s"),
+        ("steps_per_cpu_s", "on-CPU {:,.0f}/s"),
+        ("plant_steps_per_cpu_s", "on-CPU {:,.0f}/s"),
         ("wall_s", "wall {:.2f} s"),
         ("peak_rss_mb", "peak {:.0f} MB"),
         ("log_mb", "log {:.0f} MB"),
@@ -386,6 +460,9 @@ def _median(runs: list[dict], key: str) -> dict:
     out[key] = statistics.median(x[key] for x in ok)
     out["wall_s"] = statistics.median(x["wall_s"] for x in ok)
     out["all_" + key] = [x[key] for x in ok]
+    for extra in ("steps_per_cpu_s", "plant_steps_per_cpu_s"):
+        if all(extra in x for x in ok):
+            out[extra] = statistics.median(x[extra] for x in ok)
     out["load_before"] = statistics.median(x["load_before"] for x in ok)
     out["rounds"] = len(ok)
     return out
@@ -476,6 +553,12 @@ def main() -> int:
     ratios["fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_s")
     ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
+    # the same on CPU time (less sensitive to other processes taking the cores)
+    ratios["cpu_fuzzy_over_fixed_time"] = _ratio(
+        runs, "fuzzy", "fixed", "steps_per_cpu_s", invert=True
+    )
+    ratios["cpu_fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_cpu_s")
+    ratios["cpu_fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_cpu_s")
     rk4 = _child("single", kind="fuzzy", integrator="rk4", t_final=ts, repeats=1 if quick else 3)
     results.append(rk4)
     print(_line(rk4), flush=True)
@@ -498,6 +581,15 @@ def main() -> int:
             f"{fr['t_final']:g} s: max |q diff| {fr['max_diff_deg']:.1e} deg over a travel of "
             f"{fr['max_travel_deg']:.0f} deg"
         )
+
+    bd = _child("breakdown", t_final=ts)
+    results.append(bd)
+    if "error" in bd:
+        print(_line(bd))
+    else:
+        print("  where the time of one single-run step goes (us per call, B = 1, best of 5):")
+        for name, us in bd["us"].items():
+            print(f"    {name:<48} {us:6.2f} us")
 
     # ---- 2. 1000 distinct plants ----------------------------------------------------------
     print(
@@ -591,14 +683,17 @@ def main() -> int:
         "{:.2f}",
         higher=False,
     )
+    verdict("  same on CPU time", ratios["cpu_fuzzy_over_fixed_time"], None, "{:.2f}")
     verdict("  MuJoCo step1/step2 loop, steps/s", single["mujoco"].get(sps), None, n0)
     verdict("  fuzzy / MuJoCo step1/step2 loop (x)", ratios["fuzzy_vs_mujoco"], 1.0, "{:.2f}")
+    verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_mujoco"], None, "{:.2f}")
     verdict("  MuJoCo mj_inverse + mj_step loop, steps/s", single["mujoco_inv"].get(sps), None, n0)
     verdict(
         "  fuzzy / MuJoCo mj_inverse loop (x)", ratios["fuzzy_vs_mujoco_inverse"], None, "{:.2f}"
     )
     verdict("  RTB loop, steps/s", single["rtb"].get(sps), None, n0)
     verdict("  fuzzy / RTB loop (x)", ratios["fuzzy_vs_rtb"], TARGET_VS_RTB, "{:.1f}")
+    verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_rtb"], None, "{:.1f}")
     verdict("  single fuzzy RK4, steps/s", rk4.get(sps), None, n0)
     verdict(
         "MuJoCo vs simulate, max |q diff| (deg)",
