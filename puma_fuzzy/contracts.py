@@ -243,15 +243,26 @@ class Controller:
 
     @property
     def n_rows(self) -> int | None:
-        """B when the controller carries per-row parameters, else None."""
+        """B when the controller carries per-row parameters, else None.
+
+        Raises:
+            ConfigurationError: per-row parameters with different numbers of rows.
+
+        """
+        rows = {}
         for name in self.row_parameters:
             value = getattr(self, name)
             m = getattr(value, "n_rows", None) if hasattr(value, "rows") else None
+            if m is None and isinstance(value, np.ndarray) and value.ndim == 2:
+                m = value.shape[0]
             if m is not None:
-                return int(m)
-            if isinstance(value, np.ndarray) and value.ndim == 2:
-                return int(value.shape[0])
-        return None
+                rows[name] = int(m)
+        if len(set(rows.values())) > 1:
+            raise ConfigurationError(
+                f"per-row parameters of {type(self).__name__} have different numbers of rows: "
+                f"{rows}; give every per-row parameter one row per plant"
+            )
+        return next(iter(rows.values()), None)
 
     def rows(self, lo: int, hi: int) -> Controller:
         """Return a copy restricted to rows lo..hi-1 of its per-row parameters and bound model."""

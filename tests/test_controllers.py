@@ -138,3 +138,19 @@ def test_controller_errors(puma):
         classical_ctc(puma).evaluate(
             0.0, np.zeros(3), [0, np.nan, 0], np.zeros(3), np.zeros(3), np.zeros(3)
         )
+
+
+def test_per_row_parameters_must_agree_on_their_row_count(puma):
+    import puma_fuzzy as pf
+
+    ctrl = classical_ctc(puma, Kp=np.full((5, 3), 300.0), Kv=np.full((7, 3), 35.0))
+    with pytest.raises(
+        ConfigurationError, match=r"different numbers of rows: \{'Kp': 5, 'Kv': 7\}"
+    ):
+        pf.simulate_batch([puma] * 5, ctrl, "paper", 0.01, 1e-3, progress=False)
+    ok = classical_ctc(puma, Kp=np.full((5, 3), 300.0), Kv=np.full((5, 3), 35.0))
+    assert ok.n_rows == 5
+    with pytest.raises(
+        ConfigurationError, match="carries parameters for 5 rows but the run has B=4"
+    ):
+        pf.simulate_batch([puma] * 4, ok, "paper", 0.01, 1e-3, progress=False)

@@ -29,6 +29,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .._validation import finite_array, per_joint
 from ..contracts import Controller, GainScheduler
@@ -66,6 +67,25 @@ def per_row_parameter(name: str, value: Any, n: int, *, positive: bool = True) -
     else:
         out = per_joint(name, value, n, positive=positive)
     out.flags.writeable = False
+    return out
+
+
+@njit(cache=True)
+def _pd_command(q, v, qd, vd, ad, Kp, Kv):  # pragma: no cover - compiled
+    """a_d + Kv (v_d - v) + Kp (q_d - q) for (B, n) states and (1 or B, n) gains, one call.
+
+    The same IEEE operations, in the same order, as the numpy expression.
+    """
+    out = np.empty_like(q)
+    one_p = Kp.shape[0] == 1
+    one_v = Kv.shape[0] == 1
+    for b in range(q.shape[0]):
+        rp = 0 if one_p else b
+        rv = 0 if one_v else b
+        for j in range(q.shape[1]):
+            out[b, j] = (
+                ad[b, j] + Kv[rv, j] * (vd[b, j] - v[b, j]) + Kp[rp, j] * (qd[b, j] - q[b, j])
+            )
     return out
 
 
@@ -161,8 +181,13 @@ class ComputedTorqueController(Controller):
         return Kp, Kv
 
     def torque(self, t, q, v, q_d, v_d, a_d):  # noqa: D102 - documented in the class
-        if self.scheduler is not None and self.kp_scale is None and self.kv_scale is None:
-            a_cmd, Kp, Kv = self.scheduler.command(q, v, q_d, v_d, a_d)  # one fused call
+        n = q.shape[-1]
+        if self.kp_scale is None and self.kv_scale is None:
+            if self.scheduler is not None:
+                a_cmd, Kp, Kv = self.scheduler.command(q, v, q_d, v_d, a_d)  # one fused call
+            else:
+                Kp, Kv = self.Kp, self.Kv
+                a_cmd = _pd_command(q, v, q_d, v_d, a_d, Kp.reshape(-1, n), Kv.reshape(-1, n))
         else:
             e = q_d - q
             ed = v_d - v
