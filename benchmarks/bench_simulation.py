@@ -1,7 +1,7 @@
 """Benchmark: single and batch Puma simulations, against MuJoCo and the Robotics Toolbox.
 
 Run: ``python benchmarks/bench_simulation.py [--rtb-python PATH] [--quick] [--json FILE]``
-(about 6 minutes on 2 cores; ``--quick`` about a minute). Peers, measured in the same run and
+(about 4-5 minutes on 2 cores; ``--quick`` about a minute). Peers, measured in the same run and
 interleaved with our cases in rounds:
 
 - MuJoCo (``pip install mujoco`` into this venv, for the benchmark only): the same fuzzy CTC

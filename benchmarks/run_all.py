@@ -1,6 +1,6 @@
 """Run every benchmark in one command: the fuzzy engine, then the simulations.
 
-    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 7 minutes on 2 cores
+    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 5 minutes on 2 cores
 
 ``--rtb-python`` (or ``$RTB_PYTHON``) names the interpreter of a separate venv with
 ``roboticstoolbox-python`` for the simulation peer; ``--quick`` shortens the simulation runs.
