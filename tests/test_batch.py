@@ -629,3 +629,11 @@ def test_a_vector_that_reads_both_per_joint_and_per_plant_is_refused(puma):
         [puma] * 4, classical_ctc(puma), "paper", 0.01, 1e-3, kp_scale=[1, 2, 3, 4], **kw
     )
     np.testing.assert_allclose(res4.Kp[0][:, 0], [300, 600, 900, 1200])
+
+
+def test_metadata_says_how_the_workers_ran_the_dynamics(puma, plants):
+    kw = dict(progress=False, log_every=0)
+    one = simulate_batch(plants, classical_ctc(puma), "paper", 0.05, 1e-3, workers=1, **kw)
+    two = simulate_batch(plants, classical_ctc(puma), "paper", 0.05, 1e-3, workers=2, **kw)
+    assert one.meta["method"] == two.meta["method"] != "single"
+    assert two.meta["workers"] == 2

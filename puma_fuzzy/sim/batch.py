@@ -436,7 +436,7 @@ def simulate_batch(
     m = int(np.searchsorted(log_idx, written)) if T_log else 0
     sel = log_idx[:m]
     stride = 2 if rk4 else 1
-    run_meta.update(plant_dyn.describe(), wall_time=wall)
+    run_meta.update(outcomes[0]["dynamics"], wall_time=wall)  # as the workers ran it
     run_meta["steps_per_worker"] = [max(o["written"] - 1, 0) for o in outcomes]
     result = BatchResult(
         t=t[sel],

@@ -288,6 +288,7 @@ def run_loop(
         "written": st["written"],
         "interrupted": interrupted,
         "divergence": divergence,
+        "dynamics": plant.describe(),
     }
 
 
