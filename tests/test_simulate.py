@@ -257,3 +257,17 @@ def test_disturbance_presets_and_noise():
     assert np.array_equal(nq, noise.sample(20000, 2)[0])
     with pytest.raises(ConfigurationError, match="std_q must be >= 0"):
         MeasurementNoise(std_q=-1.0)
+
+
+def test_a_run_too_big_for_memory_is_refused_before_allocating(puma):
+    """t_final = 1e4 s at dt = 1 us is 1e10 steps: refused at once with the size and fixes."""
+    with pytest.raises(ConfigurationError, match=r"needs 2\.48e\+03 GB .*shorten t_final"):
+        simulate(puma, classical_ctc(puma), PaperTrajectory(), 1e4, 1e-6)
+    with pytest.raises(ConfigurationError, match="max_log_bytes must be a number of bytes > 0"):
+        simulate(puma, classical_ctc(puma), PaperTrajectory(), 1.0, 1e-3, max_log_bytes="big")
+
+
+@pytest.mark.parametrize("limit", ["big", None, float("nan"), -1.0, True])
+def test_divergence_limit_must_be_a_positive_number(puma, limit):
+    with pytest.raises(ConfigurationError, match="divergence_limit must be a finite number > 0"):
+        simulate(puma, classical_ctc(puma), PaperTrajectory(), 0.1, 1e-3, divergence_limit=limit)

@@ -81,6 +81,43 @@ def initial_state(name: str, value: Any, B: int, n: int) -> np.ndarray:
     return arr.copy()
 
 
+def _check_memory(
+    N: int,
+    B: int,
+    n: int,
+    integrator: str,
+    log_every: int,
+    signals: tuple[str, ...],
+    log_dtype: np.dtype,
+    disturbance: Any,
+    budget: float,
+) -> None:
+    """Refuse, before anything is allocated, a run whose arrays would exceed ``budget`` bytes.
+
+    Counted: the log (logged signals x samples x B x n), and the samples of the reference
+    and of the disturbances on the step (or RK4 half-step) grid.
+    """
+    try:
+        budget = float(budget)
+    except (TypeError, ValueError):
+        budget = math.nan
+    if not budget > 0:
+        raise ConfigurationError(f"max_log_bytes must be a number of bytes > 0; got {budget!r}")
+    T_log = (N // log_every + 1) if log_every else 0
+    log = T_log * B * n * log_dtype.itemsize * (len(signals) if log_every else 0)
+    G = 2 * N + 1 if integrator == "rk4" else N + 1
+    per_plant = disturbance is not None and isinstance(disturbance, Sequence)
+    grid = G * 8 * (1 + n * (3 + (B if per_plant else 1)))
+    if log + grid > budget:
+        raise ConfigurationError(
+            f"this run of {N:,} steps x B={B} plants x n={n} joints needs "
+            f"{(log + grid) / 1e9:.3g} GB ({log / 1e9:.3g} GB of log, {grid / 1e9:.3g} GB of "
+            f"reference and disturbance samples), more than max_log_bytes={budget / 1e9:.3g} GB; "
+            "shorten t_final, use a larger dt, log less (log_every, signals, "
+            "log_dtype=np.float32, log_every=0 for metrics only), or raise max_log_bytes"
+        )
+
+
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise ConfigurationError(f"{name} must be one of {allowed}; got {value!r}")
@@ -241,6 +278,7 @@ def simulate_batch(
     log_dtype = np.dtype(log_dtype)
     if log_dtype not in (np.dtype(np.float64), np.dtype(np.float32)):
         raise ConfigurationError(f"log_dtype must be float64 or float32; got {log_dtype}")
+    _check_memory(N, B, n, integrator, log_every, signals, log_dtype, disturbance, max_log_bytes)
     t = np.arange(N + 1) * dt
     if transient is None:
         transient = default_transient(t)
@@ -340,13 +378,6 @@ def simulate_batch(
     log_idx = np.arange(0, N + 1, log_every) if log_every else np.zeros(0, int)
     T_log = log_idx.size
     log_sig = signals if log_every else ()
-    need = T_log * B * n * log_dtype.itemsize * len(log_sig)
-    if need > max_log_bytes:
-        raise ConfigurationError(
-            f"logging {len(log_sig)} signals of B={B} plants at {T_log} samples needs "
-            f"{need / 1e9:.2f} GB (> max_log_bytes={max_log_bytes / 1e9:.2f} GB); use "
-            "log_dtype=np.float32, a larger log_every, fewer signals, or log_every=0 (metrics only)"
-        )
     shared = workers > 1
     logs = {s: shared_empty((T_log, B, n), log_dtype, shared) for s in log_sig}
     progress_arr = shared_empty((workers,), np.int64, shared)
