@@ -197,6 +197,15 @@ class Controller:
             tau = np.clip(tau, -self.tau_limit, self.tau_limit)
         return tau
 
+    def law(self) -> Any:
+        """Return what the simulator calls per control update (:meth:`command` or :meth:`torque`).
+
+        :meth:`torque` itself when there is no limit to clip and ``command`` is the base's.
+        """
+        if self.tau_limit is None and type(self).command is Controller.command:
+            return self.torque
+        return self.command
+
     def evaluate(
         self, t: float, q: Any, v: Any, q_d: Any, v_d: Any, a_d: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

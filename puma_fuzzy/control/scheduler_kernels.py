@@ -35,6 +35,22 @@ def _gain(u, kmin, kmax, mapping, lo, hi):
     return kmin + (kmax - kmin) * r
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _system_output(F, I, inputs, tabulated, xe, xd, x, mu, W, cand, agg):
+    """Return (u, status) of one gain's system at (xe, xd); inputs: 0 e, 1 edot, 2 both."""
+    if inputs == 0:
+        x[0] = xe
+    elif inputs == 1:
+        x[0] = xd
+    else:
+        x[0] = xe
+        x[1] = xd
+    if tabulated:
+        return table_value(F, I, x[0])
+    fire(F, I, x, mu, W)
+    return defuzz(F, I, W, cand, agg)
+
+
 @njit(cache=True, error_model="numpy")
 def _schedule_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
     xp_, mup, Wp, candp, aggp = scratch(Ip)
@@ -58,35 +74,11 @@ def _schedule_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
         xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
         a = P[n + j] * d
         xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
-        # Kp
-        if kp_in == 0:
-            xp_[0] = xe
-        elif kp_in == 1:
-            xp_[0] = xd
-        else:
-            xp_[0] = xe
-            xp_[1] = xd
-        if tp:
-            u, st = table_value(Fp, Ip, xp_[0])
-        else:
-            fire(Fp, Ip, xp_, mup, Wp)
-            u, st = defuzz(Fp, Ip, Wp, candp, aggp)
+        u, st = _system_output(Fp, Ip, kp_in, tp, xe, xd, xp_, mup, Wp, candp, aggp)
         if st != 0:
             return st, i
         Kp[i] = _gain(u, P[2 * n + j], P[3 * n + j], kp_map, P[t + 4], P[t + 5])
-        # Kv
-        if kv_in == 0:
-            xv_[0] = xe
-        elif kv_in == 1:
-            xv_[0] = xd
-        else:
-            xv_[0] = xe
-            xv_[1] = xd
-        if tv:
-            u, st = table_value(Fv, Iv, xv_[0])
-        else:
-            fire(Fv, Iv, xv_, muv, Wv)
-            u, st = defuzz(Fv, Iv, Wv, candv, aggv)
+        u, st = _system_output(Fv, Iv, kv_in, tv, xe, xd, xv_, muv, Wv, candv, aggv)
         if st != 0:
             return st, i
         Kv[i] = _gain(u, P[4 * n + j], P[5 * n + j], kv_map, P[t + 6], P[t + 7])

@@ -48,14 +48,11 @@ class RobotDynamics:
         self.robots = robots
         self.n_joints = n
         self.n_rows: int | None = None if shared else len(robots)
-        self.options = dict(options)
-        options.setdefault("threads", 1)
-        self._options = options
+        self.options = {"threads": 1, **options}  # BatchDynamics options, kept for rows()
         self.friction = JointFriction.of(robots[:1] if shared else robots)
         self._sign = self.friction.model == "sign"  # one compiled call per friction term
         self._model = robots[0].model
         self._data = self._model.createData()
-        self._zero = np.zeros(n)
         self._batch: dict[int, BatchDynamics] = {}
         self.name = str(getattr(robots[0], "name", "robot"))
 
@@ -82,7 +79,7 @@ class RobotDynamics:
         bd = self._batch.get(B)
         if bd is None:
             models = [r.model for r in self.robots] if self.n_rows else [self._model] * B
-            bd = BatchDynamics(models, **self._options)
+            bd = BatchDynamics(models, **self.options)
             self._batch[B] = bd
         return bd
 
@@ -94,16 +91,6 @@ class RobotDynamics:
         return {"method": bd.method, "group_size": bd.group_size}
 
     # ---- the contract -----------------------------------------------------------------
-    def _aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        if q.shape[0] == 1:
-            return pin.aba(self._model, self._data, q[0], v[0], tau[0])[None, :]
-        return self._stacked(q.shape[0]).run_unchecked("aba", q, v, tau).copy()
-
-    def _rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        if q.shape[0] == 1:
-            return pin.rnea(self._model, self._data, q[0], v[0], a[0])[None, :]
-        return self._stacked(q.shape[0]).run_unchecked("rnea", q, v, a).copy()
-
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Accelerations (B, n), rad/s^2, under torques tau (B, n), N m, friction included."""
         f = self.friction
@@ -133,7 +120,7 @@ class RobotDynamics:
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """G(q), (B, n), N m."""
         z = np.zeros_like(q)
-        return self._rnea(q, z, z)
+        return self.inverse_dynamics(q, z, z, friction=False)
 
     def __repr__(self) -> str:
         rows = "shared" if self.n_rows is None else f"{self.n_rows} rows"

@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..contracts import Controller
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
 
@@ -147,10 +146,7 @@ def run_loop(
     # one plant: the reference rows are (1, n) views, taken without a function call
     if one:
         Qd1, Vd1, Ad1 = (x[:, None, :] for x in (Qd, Vd, Ad))  # (G, 1, n)
-    # command() is torque() plus the clip: call torque() itself when there is nothing to clip
-    # (and command() is the base class's)
-    plain = ctrl.tau_limit is None and type(ctrl).command is Controller.command
-    command = ctrl.torque if plain else ctrl.command
+    command = ctrl.law()
 
     def flush(k_last: int) -> None:
         s0 = st["chunk_start"]
@@ -211,37 +207,26 @@ def run_loop(
             if k == N:
                 break
             if rk4:
-                q2 = q + h2 * v
-                v2 = v + h2 * a
-                tau2 = tau
-                if continuous:
-                    qd, vd, ad = ref(i + 1)
-                    if noise is not None:
-                        tau2 = command(t[k] + h2, q2 + dq, v2 + dv, qd, vd, ad)
-                    else:
-                        tau2 = command(t[k] + h2, q2, v2, qd, vd, ad)
-                a2 = plant.forward_dynamics(q2, v2, tau2 + D[i + 1] if disturbed else tau2)
-                q3 = q + h2 * v2
-                v3 = v + h2 * a2
-                tau3 = tau
-                if continuous:
-                    if noise is not None:
-                        tau3 = command(t[k] + h2, q3 + dq, v3 + dv, qd, vd, ad)
-                    else:
-                        tau3 = command(t[k] + h2, q3, v3, qd, vd, ad)
-                a3 = plant.forward_dynamics(q3, v3, tau3 + D[i + 1] if disturbed else tau3)
-                q4 = q + dt * v3
-                v4 = v + dt * a3
-                tau4 = tau
-                if continuous:
-                    qd, vd, ad = ref(i + 2)
-                    if noise is not None:
-                        tau4 = command(t[k + 1], q4 + dq, v4 + dv, qd, vd, ad)
-                    else:
-                        tau4 = command(t[k + 1], q4, v4, qd, vd, ad)
-                a4 = plant.forward_dynamics(q4, v4, tau4 + D[i + 2] if disturbed else tau4)
-                qn = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-                vn = v + h6 * (a + 2.0 * a2 + 2.0 * a3 + a4)
+                # stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the
+                # weighted sums add in the order of v + 2 v2 + 2 v3 + v4
+                vs, as_ = v, a
+                sum_v, sum_a = v, a
+                for h, ts, g, w in ((h2, t[k] + h2, i + 1, 2.0), (h2, t[k] + h2, i + 1, 2.0),
+                                    (dt, t[k + 1], i + 2, 1.0)):  # fmt: skip
+                    qs = q + h * vs
+                    vs = v + h * as_
+                    tau_s = tau
+                    if continuous:
+                        qd, vd, ad = (Qd1[g], Vd1[g], Ad1[g]) if one else ref(g)
+                        if noise is not None:
+                            tau_s = command(ts, qs + dq, vs + dv, qd, vd, ad)
+                        else:
+                            tau_s = command(ts, qs, vs, qd, vd, ad)
+                    as_ = plant.forward_dynamics(qs, vs, tau_s + D[g] if disturbed else tau_s)
+                    sum_v = sum_v + w * vs  # w = 1.0 multiplies exactly
+                    sum_a = sum_a + w * as_
+                qn = q + h6 * sum_v
+                vn = v + h6 * sum_a
                 ok = _inside(qn, vn, lim)
             else:
                 qn, vn, ok = _euler(q, v, a, dt, lim)
