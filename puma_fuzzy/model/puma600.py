@@ -28,6 +28,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from .._files import atomic_write_text
 from ..errors import ModelError
 
 Vec3 = tuple[float, float, float]
@@ -405,7 +406,7 @@ def default_urdf_path() -> Path:
 def main(argv: list[str] | None = None) -> int:
     """Write (or with --check, compare) the committed URDF. Returns the exit status."""
     parser = argparse.ArgumentParser(
-        prog="python -m puma_fuzzy.puma600",
+        prog="python -m puma_fuzzy.model.puma600",
         description="Generate urdf/puma600.urdf from Puma600Parameters.",
     )
     parser.add_argument("--output", type=Path, default=default_urdf_path(), help="URDF path")
@@ -420,13 +421,14 @@ def main(argv: list[str] | None = None) -> int:
         current = args.output.read_text(encoding="utf-8") if args.output.is_file() else None
         if current != text:
             print(
-                f"{args.output} is out of date; run `python -m puma_fuzzy.puma600`", file=sys.stderr
+                f"{args.output} is out of date; run `python -m puma_fuzzy.model.puma600`",
+                file=sys.stderr,
             )
             return 1
         print(f"{args.output} is up to date")
         return 0
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(text, encoding="utf-8")
+    atomic_write_text(args.output, text, what="URDF file")
     print(f"wrote {args.output}")
     return 0
 
