@@ -50,6 +50,7 @@ from .sim.disturbances import (
     SinusoidDisturbance,
     StepDisturbance,
 )
+from .sim.measurement import Sensor
 from .sim.scenarios import SCENARIOS, Scenario, get_scenario
 from .sim.simulate import simulate
 from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
@@ -127,6 +128,7 @@ __all__ = [
     "ComputedTorqueController",
     "MeasurementNoise",
     "Metrics",
+    "Sensor",
     "PDGravityController",
     "PaperTrajectory",
     "QuinticTrajectory",

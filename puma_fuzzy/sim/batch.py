@@ -13,6 +13,7 @@ import math
 import time as _time
 import warnings
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,7 @@ from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, Batc
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
 from .core import Loop, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
+from .measurement import Sensor
 from .pool import can_fork, run_forked, shared_empty
 from .trajectory import as_trajectory, sample_trajectory
 
@@ -142,6 +144,38 @@ def _whole(name: str, value: Any, lo: int) -> int:
     return int(value)
 
 
+def _sensor_and_noise(
+    sensor: Any, noise: Any, integrator: str, control: str
+) -> tuple[Sensor | None, Any]:
+    """Check the sensor against the loop; return (the sensor without its noise or None, noise).
+
+    The sensor's noise becomes ``noise`` (one place for it); an ideal sensor becomes None,
+    so that its run is the one without a sensor.
+    """
+    if sensor is None:
+        return None, noise
+    if not isinstance(sensor, Sensor):
+        raise ConfigurationError(
+            f"sensor must be a puma_fuzzy.Sensor(counts_per_rev=, velocity=, velocity_cutoff=, "
+            f"noise=, delay=) or None; got {sensor!r}"
+        )
+    if sensor.noise is not None:
+        if noise is not None:
+            raise ConfigurationError(
+                "measurement noise given twice, as noise= and as sensor.noise; give it in one "
+                "place (Sensor(noise=...) alone is the same as noise=...)"
+            )
+        noise = sensor.noise
+    if sensor.sampled and integrator == "rk4" and control == "continuous":
+        raise ConfigurationError(
+            f"{sensor!r} samples at a control period (difference velocity, filter or delay), "
+            "but RK4 with control='continuous' has none; use control='zoh' with control_dt "
+            "(e.g. 1e-3 for 1 kHz), or integrator='euler' (period dt)"
+        )
+    ideal = sensor.counts_per_rev is None and not sensor.sampled
+    return (None if ideal else replace(sensor, noise=None)), noise
+
+
 def simulate_batch(
     plants: Sequence[Any],
     controller: Any,
@@ -156,6 +190,7 @@ def simulate_batch(
     v0: Any = None,
     disturbance: Any = None,
     noise: Any = None,
+    sensor: Sensor | None = None,
     controller_model: Any = "shared",
     Kp: Any = None,
     Kv: Any = None,
@@ -201,6 +236,11 @@ def simulate_batch(
         noise: one :class:`~puma_fuzzy.sim.disturbances.MeasurementNoise` (plant i gets its
             own stream, ``noise.for_plant(i)``) or a sequence of B (plant i uses
             ``noise[i]``'s own stream, as :func:`~puma_fuzzy.simulate` would).
+        sensor: :class:`~puma_fuzzy.sim.measurement.Sensor` shared by the plants (encoder
+            counts, velocity by difference or sensor, filter, one-period delay); its noise
+            acts as ``noise=`` (give the noise in one place). Difference velocity, filter
+            and delay run at the control period (``control_dt``, or dt for Euler with
+            continuous control).
         controller_model: ``"shared"`` (``controller.robot`` for every plant), ``"plant"``
             (each plant's own model: exact knowledge), or a sequence of B Robots.
         Kp: per-plant fixed Kp, (n,), (B,) or (B, n) (1/s^2; N m/rad for PD).
@@ -236,7 +276,8 @@ def simulate_batch(
 
     Raises:
         InputError: q0/v0/gains/disturbances whose shapes do not match B plants and n joints.
-        ConfigurationError: bad times, modes, signals, memory budget, or mismatched joints.
+        ConfigurationError: bad times, modes, signals, memory budget, mismatched joints, a
+            sensor with a state under RK4 continuous control, or noise given twice.
         ModelError: plants of different structure.
         DivergenceError: a plant diverged (``on_divergence="raise"``); ``.result`` is the
             partial :class:`BatchResult`; the message names the plant.
@@ -266,6 +307,7 @@ def simulate_batch(
                 "control_dt applies to control='zoh' only; pass control='zoh' to hold the torque"
             )
         cdt, hold = dt, 1
+    sensor, noise = _sensor_and_noise(sensor, noise, integrator, control)
     convention = _choice("convention", convention, ("world", "local"))
     on_divergence = _choice("on_divergence", on_divergence, ("raise", "flag"))
     on_interrupt = _choice("on_interrupt", on_interrupt, ("raise", "return"))
@@ -364,6 +406,9 @@ def simulate_batch(
                     f"{noise!r}"
                 )
             noise_streams = NoiseStreams(noises, n)
+        if sensor is not None:
+            for x in noise_streams.noises:
+                sensor.check_noise(x)
 
     # ---- workers and log ---------------------------------------------------------------
     work = N * B * (4 if rk4 and control == "continuous" else 1)
@@ -406,6 +451,7 @@ def simulate_batch(
         signals=tuple(log_sig),
         band=band_arr,
         transient=float(transient),
+        sensor=None if sensor is None else sensor.state(v, hold * dt),
     )
     joint_names = list(getattr(plants[0], "joint_names", [f"joint{j + 1}" for j in range(n)]))
     run_meta: dict[str, Any] = {
@@ -426,6 +472,7 @@ def simulate_batch(
         "log_every": log_every,
         "log_dtype": str(log_dtype),
         "noise": None if noise is None else repr(noise),
+        "sensor": None if sensor is None else sensor.describe(),
     }
     if meta:
         run_meta.update(meta)

@@ -16,9 +16,13 @@ Integrators, step dt, N steps:
 Control: continuous (the controller runs at every integrator stage) or zero-order hold
 (every ``hold`` steps, the torque held in between). Measurement noise is drawn once per
 control update and held over the RK4 stages. Torque saturation is the controller's
-(:meth:`~puma_fuzzy.contracts.Controller.command`).
+(:meth:`~puma_fuzzy.contracts.Controller.command`). A sensor
+(:class:`~puma_fuzzy.sim.measurement.SensorState`) maps the noisy state at each control
+update to the measurement (encoder, velocity estimate, filter) and delays the saturated
+torque; the RK4 stages of continuous control quantise their state only.
 
-Row k of the log is self-consistent: tau[k] and a[k] are evaluated at (q[k], v[k]). Metrics
+Row k of the log is self-consistent: tau[k] is the torque applied at (q[k], v[k]) (with a
+delay, the previous update's command) and a[k] its acceleration there. Metrics
 are accumulated at the full rate, in chunks of :data:`CHUNK` steps, whatever is logged.
 Divergence (a |q| or |v| at or beyond the limit, or non-finite) either stops the run
 (``"raise"``) or freezes that plant at its last good position, at rest (``"flag"``).
@@ -48,6 +52,8 @@ class Loop:
         plant: Dynamics of the B plants.
         controller: the controller, bound to the controller's model of each row.
         noise: NoiseStreams of the B plants, or None.
+        sensor: SensorState of the B rows, or None (the controller measures q + noise,
+            v + noise).
         q0, v0: initial states (B, n), rad and rad/s.
         t: step grid (N + 1,), s.
         Qd, Vd, Ad: reference on the sampling grid (the step grid, or for RK4 the half-step
@@ -84,6 +90,7 @@ class Loop:
     signals: tuple[str, ...]
     band: np.ndarray
     transient: float
+    sensor: Any = None
 
     @property
     def n_rows(self) -> int:
@@ -91,12 +98,13 @@ class Loop:
         return int(self.q0.shape[0])
 
     def rows(self, lo: int, hi: int) -> Loop:
-        """Return the loop of rows lo..hi-1 (plants, controller rows, noise streams, states)."""
+        """Return the loop of rows lo..hi-1 (plants, controller rows, noise, sensor, states)."""
         return replace(
             self,
             plant=self.plant.rows(lo, hi),
             controller=self.controller.rows(lo, hi),
             noise=None if self.noise is None else self.noise.rows(lo, hi),
+            sensor=None if self.sensor is None else self.sensor.rows(lo, hi),
             q0=self.q0[lo:hi],
             v0=self.v0[lo:hi],
             D=self.D if self.D.ndim == 2 else self.D[:, lo:hi],
@@ -116,6 +124,7 @@ def run_loop(
     B = loop.n_rows
     n = int(loop.q0.shape[1])
     plant, ctrl, noise = loop.plant, loop.controller, loop.noise
+    sensor = None if loop.sensor is None else loop.sensor.rows(0, B)  # a fresh state
     t, Qd, Vd, Ad, D = loop.t, loop.Qd, loop.Vd, loop.Ad, loop.D
     N, dt, hold, lim = loop.N, loop.dt, loop.hold, loop.limit
     rk4, continuous = loop.rk4, loop.continuous
@@ -180,13 +189,22 @@ def run_loop(
                     qd, vd, ad = Qd1[i], Vd1[i], Ad1[i]
                 else:
                     qd, vd, ad = ref(i)
-                if noise is not None:
+                if sensor is not None:
+                    if noise is not None:
+                        dq, dv = noise.next()
+                        qm, vm = sensor.measure(q + dq, v + dv)
+                    else:
+                        qm, vm = sensor.measure(q, v)
+                    tau = command(t[k], qm, vm, qd, vd, ad)
+                elif noise is not None:
                     dq, dv = noise.next()
                     tau = command(t[k], q + dq, v + dv, qd, vd, ad)
                 else:
                     tau = command(t[k], q, v, qd, vd, ad)
                 g = ctrl.logged_gains()
                 Kp, Kv = (nan_gains, nan_gains) if g is None else g
+                if sensor is not None:
+                    tau, Kp, Kv = sensor.apply(tau, Kp, Kv)
             a = plant.forward_dynamics(q, v, tau + D[i] if disturbed else tau)
             bq[row] = q
             bv[row] = v
@@ -218,7 +236,12 @@ def run_loop(
                     tau_s = tau
                     if continuous:
                         qd, vd, ad = (Qd1[g], Vd1[g], Ad1[g]) if one else ref(g)
-                        if noise is not None:
+                        if sensor is not None:  # an encoder only: nothing sampled
+                            if noise is not None:
+                                tau_s = command(ts, sensor.quantise(qs + dq), vs + dv, qd, vd, ad)
+                            else:
+                                tau_s = command(ts, sensor.quantise(qs), vs, qd, vd, ad)
+                        elif noise is not None:
                             tau_s = command(ts, qs + dq, vs + dv, qd, vd, ad)
                         else:
                             tau_s = command(ts, qs, vs, qd, vd, ad)

@@ -22,6 +22,7 @@ from ..results.batch_result import BatchInterrupted, SimulationInterrupted
 from ..results.result import SimulationResult
 from .batch import CONTROL_MODES, DEFAULT_MAX_LOG_BYTES, INTEGRATORS, simulate_batch
 from .disturbances import MeasurementNoise
+from .measurement import Sensor
 
 __all__ = ["CONTROL_MODES", "INTEGRATORS", "simulate"]
 
@@ -40,6 +41,7 @@ def simulate(
     v0: Any = None,
     disturbance: Any = None,
     noise: Any = None,
+    sensor: Sensor | None = None,
     divergence_limit: float = 1e4,
     progress: bool | None = None,
     on_interrupt: str = "raise",
@@ -65,6 +67,9 @@ def simulate(
         disturbance: external torque ``d(t) -> (n,)`` N m (see :mod:`~puma_fuzzy.sim.disturbances`).
         noise: :class:`~puma_fuzzy.sim.disturbances.MeasurementNoise` on the measured q, v
             (its own seeded stream).
+        sensor: :class:`~puma_fuzzy.sim.measurement.Sensor`: encoder counts, velocity by
+            difference or sensor, velocity filter, one-period delay; its noise acts as
+            ``noise=`` (the seed's own stream; give the noise in one place).
         divergence_limit: a |q| (rad) or |v| (rad/s) beyond this counts as divergence.
         progress: tqdm bar (None: shown when the run is expected to take more than 2 s).
         on_interrupt: Ctrl-C: ``"raise"`` :class:`SimulationInterrupted` carrying ``.result``,
@@ -77,8 +82,8 @@ def simulate(
         :class:`~puma_fuzzy.results.result.SimulationResult` with N + 1 samples.
 
     Raises:
-        ConfigurationError: bad dt, t_final, integrator, control mode, a log larger than
-            ``max_log_bytes``, or joint counts that differ between plant, controller and
+        ConfigurationError: bad dt, t_final, integrator, control mode, sensor, a log larger
+            than ``max_log_bytes``, or joint counts that differ between plant, controller and
             trajectory.
         InputError: a non-finite initial state, reference or disturbance value.
         DivergenceError: the state became non-finite or exceeded ``divergence_limit``;
@@ -99,6 +104,13 @@ def simulate(
         raise ConfigurationError("simulate runs one plant; use simulate_batch for a sequence")
     if noise is not None and not isinstance(noise, MeasurementNoise):
         raise ConfigurationError(f"noise must be a MeasurementNoise or None; got {noise!r}")
+    if isinstance(sensor, Sensor) and sensor.noise is not None:
+        if noise is not None:
+            raise ConfigurationError(
+                "measurement noise given twice, as noise= and as sensor.noise; give it in one "
+                "place (Sensor(noise=...) alone is the same as noise=...)"
+            )
+        noise, sensor = sensor.noise, replace(sensor, noise=None)  # the seed's own stream
     for name, x in (("q0", q0), ("v0", v0)):
         if x is not None and getattr(x, "ndim", 1) != 1:
             raise ConfigurationError(
@@ -118,6 +130,7 @@ def simulate(
             v0=v0,
             disturbance=disturbance,
             noise=None if noise is None else [noise],
+            sensor=sensor,
             divergence_limit=divergence_limit,
             on_divergence="raise",
             on_interrupt=on_interrupt,

@@ -1,0 +1,230 @@
+r"""What the controller measures: encoder, velocity estimate, filter, computation delay.
+
+A :class:`Sensor` turns the plant's state (q, v) at control update k (period
+:math:`T_s`, the ``control_dt`` of ``control="zoh"``, or dt for Euler with
+``control="continuous"``) into the measurement (q_m, v_m) the controller gets, and
+optionally delays the controller's torque by one period:
+
+.. math::
+    \tilde q_k = q_k + n_{q,k}, \qquad
+    q_{m,k} = r \left\lfloor \tilde q_k / r \right\rfloor, \quad r = 2\pi / \text{counts}
+
+    v_{m,k} = v_k + n_{v,k} \;(\text{"sensor"}) \quad\text{or}\quad
+    v_{m,k} = (q_{m,k} - q_{m,k-1}) / T_s \;(\text{"difference"}), \quad v_{m,0} = v_0
+
+    v_{f,k} = v_{f,k-1} + \alpha\,(v_{m,k} - v_{f,k-1}), \quad
+    \alpha = 1 - e^{-2\pi f_c T_s}, \quad v_{f,-1} = v_{m,0}
+
+    \tau_{applied,k} = \tau_{cmd,\max(k-1, 0)} \;(\text{delay} = 1)
+
+The noise n_q, n_v is a :class:`~puma_fuzzy.sim.disturbances.MeasurementNoise`, one draw
+per update. :class:`SensorState` is the per-row state of one run (previous measured
+position, filter state, pending torque).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .disturbances import MeasurementNoise
+
+__all__ = ["VELOCITY_SOURCES", "Sensor", "SensorState"]
+
+VELOCITY_SOURCES = ("sensor", "difference")
+
+
+@dataclass(frozen=True)
+class Sensor:
+    r"""The measurement and computation side of the control loop (defaults: an ideal sensor).
+
+    Two sensors that differ only in their noise run the same loop (same quantisation,
+    estimate, filter and delay): the pair whose torque difference is the noise-induced torque.
+
+    Args:
+        counts_per_rev: encoder counts per revolution of the joint, or None (no
+            quantisation). The controller gets :math:`q_m = r\lfloor (q + n_q)/r \rfloor`,
+            :math:`r = 2\pi/\text{counts}` rad: the floor, what an incremental encoder with
+            an edge at every multiple of r (q = 0 on one) reports, so
+            :math:`q - r < q_m \le q`; a mean offset of -r/2.
+        velocity: ``"sensor"``: :math:`v_m = v + n_v` (a tachometer or the drive's estimate);
+            ``"difference"``: the backward difference of the measured position over the
+            control period, :math:`v_{m,k} = (q_{m,k} - q_{m,k-1})/T_s`; the first sample
+            (no previous position) is the true initial velocity :math:`v_0` (as if the
+            controller had run before t = 0; 0 for an arm at rest).
+        velocity_cutoff: cutoff :math:`f_c` (Hz) of a first-order low-pass on the measured
+            velocity, or None. Exact discretisation at :math:`T_s`:
+            :math:`v_{f,k} = v_{f,k-1} + \alpha (v_{m,k} - v_{f,k-1})`,
+            :math:`\alpha = 1 - e^{-2\pi f_c T_s}`, started at rest on the first sample
+            (:math:`v_{f,0} = v_{m,0}`).
+        noise: Gaussian :class:`~puma_fuzzy.sim.disturbances.MeasurementNoise`: std_q (rad)
+            on the position before quantisation, std_v (rad/s) on the sensor velocity (must
+            be 0 with ``"difference"``, whose noise comes from the position's). Its streams
+            are those of ``noise=`` (``Sensor(noise=N)`` runs as ``noise=N``).
+        delay: computation delay in control periods, 0 or 1. With 1 the torque computed at
+            update k (after saturation) is applied from update k + 1 on; during the first
+            period the torque computed from the initial measurement is applied (as if the
+            controller had run once before t = 0).
+
+    Raises:
+        ConfigurationError: a value outside the ranges above.
+
+    """
+
+    counts_per_rev: int | None = None
+    velocity: str = "sensor"
+    velocity_cutoff: float | None = None
+    noise: MeasurementNoise | None = None
+    delay: int = 0
+
+    def __post_init__(self) -> None:
+        c = self.counts_per_rev
+        if c is not None and (isinstance(c, bool) or not isinstance(c, int | np.integer) or c < 1):
+            raise ConfigurationError(
+                f"counts_per_rev must be a whole number of encoder counts per revolution >= 1, "
+                f"or None for no quantisation; got {c!r}"
+            )
+        if c is not None:
+            object.__setattr__(self, "counts_per_rev", int(c))
+        if not isinstance(self.velocity, str) or self.velocity not in VELOCITY_SOURCES:
+            raise ConfigurationError(
+                f"velocity must be one of {VELOCITY_SOURCES} ('sensor': v plus its noise, "
+                f"'difference': backward difference of the measured position); got "
+                f"{self.velocity!r}"
+            )
+        fc = self.velocity_cutoff
+        if fc is not None:
+            try:
+                f = float(fc)
+            except (TypeError, ValueError):
+                f = math.nan
+            if isinstance(fc, bool) or not (math.isfinite(f) and f > 0):
+                raise ConfigurationError(
+                    f"velocity_cutoff must be a finite cutoff frequency > 0 in Hz, or None for "
+                    f"no filter; got {fc!r}"
+                )
+            object.__setattr__(self, "velocity_cutoff", f)
+        if self.noise is not None:
+            if not isinstance(self.noise, MeasurementNoise):
+                raise ConfigurationError(
+                    f"noise must be a MeasurementNoise(std_q, std_v, seed) or None; got "
+                    f"{self.noise!r}"
+                )
+            self.check_noise(self.noise)
+        d = self.delay
+        if isinstance(d, bool) or not isinstance(d, int | np.integer) or int(d) not in (0, 1):
+            raise ConfigurationError(
+                f"delay must be 0 or 1 control periods of computation delay; got {d!r}"
+            )
+        object.__setattr__(self, "delay", int(d))
+
+    @property
+    def resolution(self) -> float | None:
+        """Encoder resolution r = 2 pi / counts_per_rev (rad), or None."""
+        return None if self.counts_per_rev is None else 2.0 * math.pi / self.counts_per_rev
+
+    @property
+    def sampled(self) -> bool:
+        """Whether the sensor has a state over control periods (difference, filter or delay)."""
+        return self.velocity == "difference" or self.velocity_cutoff is not None or self.delay > 0
+
+    @property
+    def ideal(self) -> bool:
+        """Whether, its noise aside, the controller measures (q, v) themselves."""
+        return self.counts_per_rev is None and not self.sampled
+
+    def check_noise(self, noise: MeasurementNoise) -> None:
+        """Refuse velocity noise that this sensor would not use ("difference" velocity).
+
+        Raises:
+            ConfigurationError: std_v > 0 with ``velocity="difference"``.
+
+        """
+        if self.velocity == "difference" and (np.asarray(noise.std_v, dtype=float) > 0).any():
+            raise ConfigurationError(
+                f"std_v={noise.std_v!r} has no effect with velocity='difference' (the velocity "
+                "is the difference of the measured, noisy position); set std_v=0, or use "
+                "velocity='sensor'"
+            )
+
+    def state(self, v0: np.ndarray, period: float) -> SensorState:
+        """Return the per-row state of a run of rows with initial velocities ``v0`` (B, n)."""
+        return SensorState(self, v0, period)
+
+    def describe(self) -> dict[str, Any]:
+        """Return the settings as a JSON-ready dict (stored in result metadata)."""
+        return {
+            "counts_per_rev": self.counts_per_rev,
+            "resolution_rad": self.resolution,
+            "velocity": self.velocity,
+            "velocity_cutoff_hz": self.velocity_cutoff,
+            "noise": None if self.noise is None else repr(self.noise),
+            "delay": self.delay,
+        }
+
+
+class SensorState:
+    """The per-row state of a :class:`Sensor` in one run of B rows, period ``period`` (s).
+
+    :meth:`measure` maps the (noisy) state at a control update to (q_m, v_m);
+    :meth:`quantise` alone serves the RK4 stages of continuous control; :meth:`apply`
+    returns the torque (and gains) applied at this update. :meth:`rows` gives the fresh
+    state of rows lo..hi-1 (the worker pool's slice).
+    """
+
+    def __init__(self, sensor: Sensor, v0: np.ndarray, period: float):
+        self.sensor = sensor
+        self.v0 = np.array(v0, dtype=np.float64, ndmin=2)
+        self.period = float(period)
+        self.r = sensor.resolution
+        self.difference = sensor.velocity == "difference"
+        fc = sensor.velocity_cutoff
+        self.alpha = None if fc is None else -math.expm1(-2.0 * math.pi * fc * self.period)
+        self.delay = sensor.delay
+        self._q_prev: np.ndarray | None = None
+        self._v_f: np.ndarray | None = None
+        self._pending: tuple[Any, Any, Any] | None = None
+
+    @property
+    def n_rows(self) -> int:
+        """B."""
+        return int(self.v0.shape[0])
+
+    def rows(self, lo: int, hi: int) -> SensorState:
+        """Return the fresh state of rows lo..hi-1."""
+        return SensorState(self.sensor, self.v0[lo:hi], self.period)
+
+    def quantise(self, q: np.ndarray) -> np.ndarray:
+        """Return r floor(q / r) (rad), or q without an encoder."""
+        if self.r is None:
+            return q
+        return self.r * np.floor(q / self.r)
+
+    def measure(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return (q_m, v_m) at the next control update from the noisy (q, v), each (B, n)."""
+        qm = self.quantise(q)
+        if self.difference:
+            if self._q_prev is None:
+                vm = self.v0.copy()
+            else:
+                vm = (qm - self._q_prev) / self.period
+            self._q_prev = qm
+        else:
+            vm = v
+        if self.alpha is not None:
+            vm = vm if self._v_f is None else self._v_f + self.alpha * (vm - self._v_f)
+            self._v_f = vm
+        return qm, vm
+
+    def apply(self, tau: np.ndarray, Kp: Any, Kv: Any) -> tuple[np.ndarray, Any, Any]:
+        """Return the (tau, Kp, Kv) applied at this update given this update's command."""
+        if not self.delay:
+            return tau, Kp, Kv
+        now = (np.array(tau), np.array(Kp), np.array(Kv))  # copies: controllers reuse buffers
+        out = now if self._pending is None else self._pending
+        self._pending = now
+        return out
