@@ -80,6 +80,10 @@ class FuzzyVariable:
                     )
         object.__setattr__(self, "sets", MappingProxyType(sets))
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (a MappingProxyType does not pickle)."""
+        return (type(self), (self.name, self.universe, dict(self.sets)))
+
     @property
     def set_names(self) -> tuple[str, ...]:
         """Names of the sets, in order."""
@@ -136,6 +140,10 @@ class Rule:
         if not (0.0 < w <= 1.0):
             raise FuzzyError(f"rule weight must be in (0, 1]; got {self.weight!r}")
         object.__setattr__(self, "weight", w)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (a MappingProxyType does not pickle)."""
+        return (type(self), (dict(self.antecedent), self.consequent, self.weight))
 
     def __str__(self) -> str:
         cond = " and ".join(f"{v} is {s}" for v, s in self.antecedent.items())

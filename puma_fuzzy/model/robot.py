@@ -52,6 +52,9 @@ EXAMPLE_ROBOTS = ("ur5", "panda", "double_pendulum")
 STATE_LIMIT = 1e50
 
 
+_READONLY = ("viscous_friction", "coulomb_friction", "q_min", "q_max", "v_max", "tau_max")
+
+
 def _readonly(x: Any) -> np.ndarray:
     arr = np.array(x, dtype=np.float64)
     arr.setflags(write=False)
@@ -143,6 +146,19 @@ class Robot:
         self._fv = np.array(self.viscous_friction)
         self._fc = np.array(self.coulomb_friction)
         self._friction_law = JointFriction(self._fv, self._fc, friction_model, scale)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle without the pin.Data workspace (about 89 kB for the Puma); see __setstate__."""
+        state = dict(self.__dict__)
+        del state["_data"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore the attributes (the pin.Model pickles exactly) and a fresh workspace."""
+        self.__dict__.update(state)
+        for name in _READONLY:  # numpy unpickles arrays writeable
+            self.__dict__[name] = _readonly(state[name])
+        self._data = self.model.createData()
 
     def __repr__(self) -> str:
         return (
