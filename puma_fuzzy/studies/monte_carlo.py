@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+import re
+import time
+import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError
-from ..results.batch_result import BatchResult
-from ..sim.batch import simulate_batch
+from ..contracts import check_rows
+from ..errors import ConfigurationError, DivergenceError, InputError
+from ..results.batch_result import BatchInterrupted, BatchResult
+from ..sim.batch import initial_state, per_plant, simulate_batch
+from ..sim.disturbances import MeasurementNoise, _fresh_seed
 from ..viz.batch_plots import plot_error_envelope, plot_metric_distributions
+from .executors import TasksInterrupted, chunk_bounds, run_tasks
 
 __all__ = ["MAX_PLANTS", "MonteCarloResult", "monte_carlo"]
 
@@ -109,6 +115,8 @@ def monte_carlo(
     log_every: int = 10,
     signals: Sequence[str] = ("q",),
     on_divergence: str = "flag",
+    executor: Any = None,
+    chunk_size: int | None = None,
     **batch_kwargs: Any,
 ) -> MonteCarloResult:
     """Sample ``n_plants`` plants around ``nominal`` from ``uncertainty`` and simulate them.
@@ -126,13 +134,30 @@ def monte_carlo(
         log_every: log every k-th step (default 10, enough for the envelope plot).
         signals: logged signals (default q, for the envelope).
         on_divergence: "flag" (default: count and exclude diverged plants) or "raise".
-        batch_kwargs: passed to :func:`simulate_batch` (q0, disturbance, workers, ...).
+        executor: None (one batch in this process, forked workers for big runs), or
+            anything with ``submit(fn, *args)`` returning futures (``ProcessPoolExecutor``,
+            a dask ``Client``): the plants are split into chunks of ``chunk_size``, each
+            chunk one task that rebuilds its plants and runs them in its own process
+            (``workers=1``). The parameter table is drawn here once and plant i keeps its
+            noise stream, so the metrics and logs are the same bit for bit whatever the
+            executor, chunk size, worker count, completion order or retries.
+        chunk_size: plants per task (default: all in one task); also without an executor
+            (the chunks then run here one after another).
+        batch_kwargs: passed to :func:`simulate_batch` (q0, disturbance, workers, ...);
+            per-plant values (q0/v0 of shape (B, n), per-plant gains, one disturbance,
+            noise or controller model per plant, a controller with per-row parameters)
+            are split with the plants.
 
     Raises:
         ConfigurationError: a distribution that can give negative masses (raised by
             PlantUncertainty), bad batch settings, ``n_plants`` not an integer in
             [1, :data:`MAX_PLANTS`], ``seed`` not None or an integer >= 0, ``log_every``
-            not an integer >= 0.
+            not an integer >= 0, an executor without ``submit``, ``chunk_size`` not an
+            integer >= 1, ``workers`` > 1 with chunks.
+        BatchInterrupted: Ctrl-C (``on_interrupt="raise"``). With chunks, ``.result`` holds
+            the finished chunks' plants in plant order (their indices in
+            ``.result.meta["plants"]``) and ``.partial`` the :class:`MonteCarloResult` of
+            them; ``on_interrupt="return"`` returns that instead.
 
     """
     from .uncertainty import PlantUncertainty
@@ -149,8 +174,27 @@ def monte_carlo(
     table = uncertainty.sample(
         n_plants, seed, n_bodies=nominal.model.njoints - 1, n_joints=nominal.nv
     )
-    plants = uncertainty.plants(nominal, table)
     meta = dict(batch_kwargs.pop("meta", None) or {}, seed=seed, uncertainty=repr(uncertainty))
+    if executor is not None or chunk_size is not None:
+        return _chunked(
+            nominal,
+            controller,
+            trajectory,
+            t_final,
+            dt,
+            uncertainty,
+            table,
+            dict(
+                batch_kwargs,
+                log_every=log_every,
+                signals=signals,
+                on_divergence=on_divergence,
+                meta=meta,
+            ),
+            executor,
+            chunk_size,
+        )
+    plants = uncertainty.plants(nominal, table)
     batch = simulate_batch(
         plants,
         controller,
@@ -164,3 +208,236 @@ def monte_carlo(
         **batch_kwargs,
     )
     return MonteCarloResult(table=table, batch=batch, uncertainty=uncertainty, seed=seed)
+
+
+# ------------------------------------------------------------------ chunks on an executor
+_PER_PLANT_GAINS = ("Kp", "Kv", "kp_scale", "kv_scale")
+_PLANT_IN_MESSAGE = re.compile(r"^plant (\d+) diverged")
+
+
+@dataclass(frozen=True)
+class _ChunkDivergence:
+    """A chunk's DivergenceError, sent back as a value (the exception does not unpickle)."""
+
+    message: str
+    time: float
+    joint: int
+    result: BatchResult
+
+
+def _table_rows(table: Any, index: Any) -> Any:
+    """Rows ``index`` (a slice or an index array) of a ParameterTable."""
+    return replace(
+        table,
+        mass_scale=table.mass_scale[index],
+        inertia_scale=table.inertia_scale[index],
+        friction_scale=table.friction_scale[index],
+        payload_mass=table.payload_mass[index],
+    )
+
+
+def _run_chunk(
+    nominal: Any,
+    controller: Any,
+    trajectory: Any,
+    t_final: float,
+    dt: float,
+    uncertainty: Any,
+    rows: Any,
+    lo: int,
+    keep: tuple[int, int],
+    kwargs: dict[str, Any],
+) -> BatchResult | _ChunkDivergence:
+    """One task: build plants lo, lo+1, ... from their table rows, run them here.
+
+    Returns rows ``keep`` = [a, b) of the run (all of them unless a companion plant was
+    added to a lone plant: see :func:`_run_bounds`).
+    """
+    plants = uncertainty.plants(nominal, rows)
+    try:
+        batch = simulate_batch(plants, controller, trajectory, t_final, dt, **kwargs)
+    except DivergenceError as exc:
+        message = _PLANT_IN_MESSAGE.sub(lambda m: f"plant {lo + int(m[1])} diverged", str(exc))
+        return _ChunkDivergence(message, exc.time, exc.joint, exc.result)
+    if keep == (0, len(plants)):
+        return batch
+    a, b = keep
+    return replace(
+        batch,
+        signals={k: v[:, a:b] for k, v in batch.signals.items()},
+        tau_ext=batch.tau_ext[:, a:b] if batch.tau_ext.ndim == 3 else batch.tau_ext,
+        metrics={k: v[a:b] for k, v in batch.metrics.items()},
+        diverged=batch.diverged[a:b],
+        divergence_time=batch.divergence_time[a:b],
+        meta=dict(batch.meta, n_plants=b - a),
+    )
+
+
+def _run_bounds(lo: int, hi: int, B: int) -> tuple[int, int, tuple[int, int]]:
+    """Rows to run for chunk [lo, hi) of B plants, and the part of them to keep.
+
+    One plant alone takes Pinocchio's single-row path, which rounds differently from the
+    stacked models of a batch (about 1e-17 relative). When the whole study has B > 1 plants,
+    a lone plant therefore runs with a neighbour (the one before it, or after it for plant
+    0) and only its own row is kept: the result stays the same bit for bit.
+    """
+    if hi - lo > 1 or B == 1:
+        return lo, hi, (0, hi - lo)
+    if lo > 0:
+        return lo - 1, hi, (1, 2)
+    return lo, hi + 1, (0, 1)
+
+
+def _split(value: Any, lo: int, hi: int) -> Any:
+    """Rows lo..hi-1 of a per-plant value (array, list or per-row controller)."""
+    if hasattr(value, "rows") and not isinstance(value, np.ndarray):
+        return value.rows(lo, hi)
+    return value[lo:hi]
+
+
+def _per_plant_settings(
+    controller: Any, kwargs: dict[str, Any], B: int, n: int
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Separate the batch settings into (shared, per plant: B rows each), checked here."""
+    shared = dict(kwargs)
+    rows: dict[str, Any] = {}
+    for name in ("q0", "v0"):
+        if shared.get(name) is not None:
+            rows[name] = initial_state(name, shared.pop(name), B, n)
+    for name in _PER_PLANT_GAINS:
+        if shared.get(name) is not None:
+            rows[name] = per_plant(name, shared.pop(name), B, n, positive=True)
+    disturbance = shared.get("disturbance")
+    if disturbance is not None and isinstance(disturbance, Sequence):
+        if len(disturbance) != B:
+            raise InputError(
+                f"disturbance has {len(disturbance)} entries but there are B={B} plants; give "
+                "one disturbance for all or exactly one per plant"
+            )
+        rows["disturbance"] = list(shared.pop("disturbance"))
+    noise = shared.pop("noise", None)
+    if noise is not None:
+        shared_meta = dict(shared.get("meta") or {}, noise=repr(noise))
+        shared["meta"] = shared_meta
+        if isinstance(noise, MeasurementNoise):
+            if noise.seed is None:  # one seed for the whole study, drawn here
+                noise = MeasurementNoise(noise.std_q, noise.std_v, _fresh_seed())
+            rows["noise"] = [noise.for_plant(i) for i in range(B)]  # global plant indices
+        else:
+            rows["noise"] = list(noise)
+            if len(rows["noise"]) != B:
+                raise InputError(
+                    f"noise must be one MeasurementNoise or a sequence of B={B} of them; got "
+                    f"{len(rows['noise'])} entries"
+                )
+    model = shared.get("controller_model", "shared")
+    if not isinstance(model, str):
+        rows["controller_model"] = list(shared.pop("controller_model"))
+        if len(rows["controller_model"]) != B:
+            raise InputError(
+                f"controller_model has {len(rows['controller_model'])} robots but there are "
+                f"B={B} plants; give one per plant, or 'shared'/'plant'"
+            )
+    check_rows("the controller", controller, B)
+    return shared, rows
+
+
+def _chunked(
+    nominal: Any,
+    controller: Any,
+    trajectory: Any,
+    t_final: float,
+    dt: float,
+    uncertainty: Any,
+    table: Any,
+    kwargs: dict[str, Any],
+    executor: Any,
+    chunk_size: int | None,
+) -> MonteCarloResult:
+    """Run the study as chunks of plants (tasks of :func:`run_tasks`), merged in plant order."""
+    B, n = len(table), int(nominal.nv)
+    bounds = chunk_bounds(B, chunk_size)
+    workers = kwargs.pop("workers", None)
+    if workers not in (None, 1):
+        raise ConfigurationError(
+            f"workers={workers!r} with chunks: each chunk runs in one process (workers=1) and "
+            "the executor's workers share the chunks; drop workers= (or pass "
+            "executor=None, chunk_size=None to fork workers here)"
+        )
+    progress = kwargs.pop("progress", None)
+    on_interrupt = kwargs.pop("on_interrupt", "raise")
+    if on_interrupt not in ("raise", "return"):
+        raise ConfigurationError(f"on_interrupt must be 'raise' or 'return'; got {on_interrupt!r}")
+    shared, per_row = _per_plant_settings(controller, kwargs, B, n)
+    per_row_controller = controller.n_rows is not None
+    shared.update(workers=1, progress=False, on_interrupt="raise")
+    tasks = []
+    for lo_, hi_ in bounds:
+        lo, hi, keep = _run_bounds(lo_, hi_, B)
+        task_kwargs = dict(shared, **{k: _split(v, lo, hi) for k, v in per_row.items()})
+        ctrl = controller.rows(lo, hi) if per_row_controller else controller
+        rows = _table_rows(table, slice(lo, hi))
+        tasks.append(
+            (nominal, ctrl, trajectory, t_final, dt, uncertainty, rows, lo, keep, task_kwargs)
+        )
+    t_start = time.perf_counter()
+    run_meta = {
+        "executor": "none" if executor is None else type(executor).__name__,
+        "chunk_size": chunk_size,
+        "n_chunks": len(bounds),
+    }
+    try:
+        outcomes = run_tasks(
+            _run_chunk, tasks, executor=executor, progress=progress, desc="Monte Carlo chunks"
+        )
+    except TasksInterrupted as exc:
+        return _interrupted(exc, bounds, table, uncertainty, on_interrupt, run_meta)
+    for outcome in outcomes:
+        if isinstance(outcome, _ChunkDivergence):
+            raise DivergenceError(
+                outcome.message, time=outcome.time, joint=outcome.joint, result=outcome.result
+            )
+    batch = BatchResult.concatenate(outcomes)
+    meta = dict(batch.meta, **run_meta, wall_time=time.perf_counter() - t_start)
+    meta.pop("steps_per_worker", None)
+    batch = replace(batch, meta=meta)
+    return MonteCarloResult(table=table, batch=batch, uncertainty=uncertainty, seed=table.seed)
+
+
+def _interrupted(
+    exc: TasksInterrupted,
+    bounds: list[tuple[int, int]],
+    table: Any,
+    uncertainty: Any,
+    on_interrupt: str,
+    run_meta: dict[str, Any],
+) -> MonteCarloResult:
+    """Return or raise the finished chunks' plants, in plant order, after Ctrl-C."""
+    done = sorted(i for i, o in exc.done.items() if isinstance(o, BatchResult))
+    if done:
+        parts = [exc.done[i] for i in done]
+        plants = np.concatenate([np.arange(*bounds[i]) for i in done])
+        batch = BatchResult.concatenate(parts)
+    elif isinstance(exc.__cause__, BatchInterrupted) and (
+        bounds[0][1] - bounds[0][0] > 1 or len(table) == 1
+    ):  # in this process, inside chunk 0 (run without a companion plant)
+        batch = exc.__cause__.result
+        plants = np.arange(bounds[0][0], bounds[0][0] + batch.n_plants)
+    else:
+        raise exc  # nothing finished: nothing to keep
+    meta = dict(batch.meta, **run_meta, plants=plants.tolist(), n_plants=int(plants.size))
+    batch = replace(batch, interrupted=True, meta=meta)
+    partial = MonteCarloResult(
+        table=_table_rows(table, plants), batch=batch, uncertainty=uncertainty, seed=table.seed
+    )
+    if on_interrupt == "return":
+        warnings.warn(
+            f"Monte Carlo interrupted: returning {plants.size} of {len(table)} plants "
+            "(the finished chunks; their indices in .batch.meta['plants'])",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return partial
+    error = BatchInterrupted(batch)
+    error.partial = partial  # type: ignore[attr-defined]
+    raise error from exc
