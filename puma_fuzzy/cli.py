@@ -317,11 +317,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     print()
     for line in cmp.verdicts():
         print(line)
-    if cmp.equal_peak:
-        print(
-            "equal-peak-torque gain scale s (Kp = 300 s^2, Kv = 35 s): "
-            + ", ".join(f"{k}: {v:.3f}" for k, v in cmp.equal_peak.items())
-        )
+    for name, fit in cmp.equal_peak.items():
+        scales = "/".join(f"{v:.3f}" for v in fit.scale)
+        state = "matched" if fit.matched else "NOT matched"
+        print(f"equal-peak gain scales s_j (Kp = 300 s^2, Kv = 35 s), {name}: {scales} ({state})")
     print()
     print(
         f"wrote {len(written)} files to {out} in {time.perf_counter() - t0:.1f} s: "

@@ -1,6 +1,7 @@
 import csv
 import dataclasses
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -8,7 +9,12 @@ import pytest
 from puma_fuzzy.control.scheduler import paper_scheduler
 from puma_fuzzy.errors import ConfigurationError
 from puma_fuzzy.sim.scenarios import SCENARIOS
-from puma_fuzzy.studies.compare import compare, make_controller
+from puma_fuzzy.studies.compare import (
+    compare,
+    equal_peak_gains,
+    equal_peak_scale,
+    make_controller,
+)
 
 BAND = np.deg2rad(0.1)
 
@@ -66,29 +72,94 @@ def test_but_the_fuzzy_gains_are_higher_and_fixed_high_gains_do_better(paper_cmp
     assert "ONLY THROUGH HIGHER GAINS" in verdict and "NOT smoother" in verdict
 
 
-def test_equal_peak_baseline_has_no_more_peak_torque(short_cmp):
+def _peak(res):
+    return np.abs(res.tau).max(axis=0)
+
+
+def _rms(res):
+    e = res.q_d - res.q  # rad, on the uniform grid
+    return np.sqrt(np.mean(e**2, axis=0))
+
+
+def _settled(res, band=BAND):
+    out = np.abs(res.q_d - res.q) > band
+    return np.array([res.t[np.flatnonzero(col)[-1] + 1] for col in out.T])
+
+
+def test_equal_peak_baseline_matches_the_fuzzy_peak_on_every_joint(short_cmp):
     for name in ("paper", "mass"):
-        fz = short_cmp.row(name, "fuzzy").metrics.peak_torque
-        eq = short_cmp.row(name, "ctc_equal_peak").metrics.peak_torque
-        ratio = (eq / fz).max()
-        assert 0.99 <= ratio <= 1.0 + 1e-12
-        s = short_cmp.equal_peak[name]
+        fit = short_cmp.equal_peak[name]
         res = short_cmp.results[(name, "ctc_equal_peak")]
-        np.testing.assert_allclose(res.Kp[0], 300 * s * s)
-        np.testing.assert_allclose(res.Kv[0], 35 * s)
-    # in the paper scenario, fixed gains at the fuzzy peak torque settle sooner on every joint
-    p_eq = short_cmp.row("paper", "ctc_equal_peak").metrics
-    p_fz = short_cmp.row("paper", "fuzzy").metrics
-    assert (p_eq.settling_time <= p_fz.settling_time).all()
-    # ... but the fuzzy CTC, front-loading its gain, has the lower RMS error: a mixed picture
-    assert (p_fz.rms_error < p_eq.rms_error).all()
-    assert "picture is mixed" in short_cmp.verdicts()[0]
+        target = _peak(short_cmp.results[(name, "fuzzy")])
+        assert fit.matched and fit.message == ""
+        # recomputed from the logged torques: every joint within 0.1 %, not only one
+        np.testing.assert_allclose(_peak(res), target, rtol=1e-3)
+        np.testing.assert_allclose(fit.peak, _peak(res), rtol=0, atol=0)
+        # classical damping ratio per joint: Kp_j = 300 s_j^2, Kv_j = 35 s_j
+        assert fit.scale.shape == (3,) and len(set(np.round(fit.scale, 3))) == 3
+        np.testing.assert_allclose(res.Kp[0], 300 * fit.scale**2)
+        np.testing.assert_allclose(res.Kv[0], 35 * fit.scale)
+        np.testing.assert_allclose(res.Kv[0] ** 2 / (4 * res.Kp[0]), 35**2 / 1200)
+    # in the paper scenario, fixed gains at the fuzzy peak torque settle sooner AND have the
+    # lower RMS error on every joint (independent numpy recomputation from the logs)
+    eq, fz = short_cmp.results[("paper", "ctc_equal_peak")], short_cmp.results[("paper", "fuzzy")]
+    assert (_settled(eq) < _settled(fz)).all()
+    assert (_rms(eq) < _rms(fz)).all()
+    np.testing.assert_allclose(
+        short_cmp.row("paper", "ctc_equal_peak").metrics.rms_error, _rms(eq), rtol=1e-2
+    )  # the metric integrates in time; the plain mean of the samples agrees to ~0.6 %
+    verdict = short_cmp.verdicts()[0]
+    assert "at equal peak torque a fixed-gain CTC does at least as well on every joint" in verdict
+    assert "picture is mixed" not in verdict
+
+
+def test_equal_peak_not_reachable_is_reported_not_claimed(puma):
+    """A target below what the lowest scale gives: 'not matched', never a silent bound."""
+    sc = dataclasses.replace(SCENARIOS["paper"], t_final=0.3, transient=0.2)
+    plant = sc.plant(puma)
+    classical = _peak(sc.run(make_controller("ctc", puma, sc), plant))
+    target = classical * np.array([1.0, 0.05, 1.0])  # joint 2: far below even s = 0.5
+    fit, res = equal_peak_gains(sc, puma, plant, target, lo=0.5, hi=2.0, iterations=12)
+    assert not fit.matched
+    assert fit.scale[1] == pytest.approx(0.5)  # pinned at the lower bound
+    assert _peak(res)[1] > 2 * target[1]  # really out of reach, recomputed from the log
+    assert "joint 2" in fit.message and "(a bound)" in fit.message
+    assert "NOT matched" in res.meta["controller"]
+    with pytest.raises(ConfigurationError, match=r"peak torque not matched to 0.001.*joint 2"):
+        equal_peak_scale(sc, puma, plant, target, lo=0.5, hi=2.0, iterations=12)
+
+
+def test_unmatched_baseline_is_left_out_of_the_verdict(short_cmp):
+    bad = dataclasses.replace(short_cmp.equal_peak["paper"], matched=False, message="test: off")
+    cmp = dataclasses.replace(short_cmp, equal_peak={**short_cmp.equal_peak, "paper": bad})
+    verdict = cmp.verdicts()[0]
+    assert "No equal-peak baseline: test: off; it is left out of the verdict" in verdict
+    assert "at equal peak torque" not in verdict
+
+
+def test_compare_on_an_executor_gives_the_same_numbers(puma):
+    sc = dataclasses.replace(SCENARIOS["paper"], t_final=0.5, transient=0.4)
+    here = compare([sc], ["ctc", "fuzzy"], model=puma, progress_bar=False)
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        there = compare([sc], ["ctc", "fuzzy"], model=puma, progress_bar=False, executor=ex)
+    assert [(r.scenario, r.controller) for r in there.rows] == [
+        (r.scenario, r.controller) for r in here.rows
+    ]
+    for key, res in here.results.items():
+        np.testing.assert_array_equal(there.results[key].tau, res.tau)
+        np.testing.assert_array_equal(there.results[key].q, res.q)
+    np.testing.assert_array_equal(there.equal_peak["paper"].scale, here.equal_peak["paper"].scale)
+    assert there.verdicts() == here.verdicts()
 
 
 def test_rows_files_and_table(short_cmp, tmp_path):
     assert len(short_cmp.rows) == 2 * 5
     doc = json.loads(short_cmp.to_json(tmp_path / "m.json").read_text())
     assert len(doc["rows"]) == 10 and set(doc["equal_peak_scale"]) == {"paper", "mass"}
+    fit = short_cmp.equal_peak["mass"]
+    assert doc["equal_peak_scale"]["mass"] == fit.scale.tolist()
+    assert doc["equal_peak"]["mass"]["matched"] is True
+    np.testing.assert_allclose(doc["equal_peak"]["mass"]["Kp"], 300 * fit.scale**2)
     assert doc["rows"][1]["controller"] == "fuzzy"
     np.testing.assert_allclose(
         doc["rows"][1]["settling_time"], short_cmp.row("paper", "fuzzy").metrics.settling_time

@@ -7,8 +7,10 @@ Controllers (keys of :data:`CONTROLLERS`):
 - ``ctc_max``: fixed-gain CTC at the fuzzy scheduler's MAXIMUM gains.
 - ``pd_g``: PD + gravity compensation, gains = CTC gains times diag M(0).
 - ``ctc_equal_peak`` (added by :func:`compare` when ``equal_peak=True``): fixed-gain CTC with
-  the classical damping ratio, Kp = 300 s^2, Kv = 35 s, its scale s found by bisection so
-  that its peak torque on every joint is at most the fuzzy CTC's, with equality on one joint.
+  the classical damping ratio on every joint, Kp_j = 300 s_j^2, Kv_j = 35 s_j, its per-joint
+  scales s_j found (:func:`equal_peak_gains`) so that its peak torque matches the fuzzy CTC's
+  on EVERY joint to 0.1 %; when that is impossible the fit says "not matched" and the
+  verdicts leave the baseline out.
 
 If the fuzzy CTC settles sooner than ``ctc`` but not sooner than ``ctc_max`` or
 ``ctc_equal_peak``, its advantage comes from higher gains, and :meth:`Comparison.verdicts`
@@ -48,7 +50,9 @@ __all__ = [
     "CONTROLLERS",
     "Comparison",
     "ComparisonRow",
+    "EqualPeakFit",
     "compare",
+    "equal_peak_gains",
     "equal_peak_scale",
     "make_controller",
 ]
@@ -134,11 +138,16 @@ class ComparisonRow:
 
 @dataclass(frozen=True, eq=False)
 class Comparison:
-    """Rows for every scenario x controller, the results, and the equal-peak-torque scales."""
+    """Rows for every scenario x controller, the results, and the equal-peak-torque fits.
+
+    ``equal_peak`` maps a scenario to its :class:`EqualPeakFit` (per-joint scales s_j,
+    Kp_j = 300 s_j^2, Kv_j = 35 s_j, and whether the peaks matched); in 0.1 it held one
+    common scale per scenario.
+    """
 
     rows: tuple[ComparisonRow, ...]
     results: dict[tuple[str, str], SimulationResult] = field(repr=False)
-    equal_peak: dict[str, float]  # scenario -> gain scale s (Kp = 300 s^2, Kv = 35 s)
+    equal_peak: dict[str, EqualPeakFit]
     scenarios: dict[str, Scenario] = field(repr=False)
 
     def __repr__(self) -> str:
@@ -163,8 +172,9 @@ class Comparison:
 
         "Wins" means: settles sooner or has a lower RMS error than classical CTC on some joint.
         "Only through higher gains" means: a fixed-gain CTC baseline with higher gains
-        (``ctc_equal_peak``, peak torque <= fuzzy's on every joint, or ``ctc_max``) settles at
-        least as soon AND has an RMS error at least as low on every joint.
+        (``ctc_equal_peak``, the fuzzy CTC's peak torque on every joint, or ``ctc_max``)
+        settles at least as soon AND has an RMS error at least as low on every joint. An
+        equal-peak baseline whose peaks did not match is named as such and left out.
         """
         out = []
         for name in self.scenarios:
@@ -188,7 +198,7 @@ class Comparison:
                 parts.append(
                     f"Its gains never fall below the classical ones (Kp {fz_row.kp_range[0]:.0f}"
                     f"-{fz_row.kp_range[1]:.0f}, Kv {fz_row.kv_range[0]:.0f}"
-                    f"-{fz_row.kv_range[1]:.0f})."
+                    f"-{fz_row.kv_range[1]:.0f}), so beating the classical CTC is built in."
                 )
             dominated = {}  # baseline key -> (settles at least as soon, RMS at least as low)
             for key in ("ctc_equal_peak", "ctc_max"):
@@ -196,12 +206,25 @@ class Comparison:
                     continue
                 b_row = self.row(name, key)
                 b = b_row.metrics
+                fit = self.equal_peak.get(name) if key == "ctc_equal_peak" else None
+                if fit is not None and not fit.matched:
+                    parts.append(
+                        f"No equal-peak baseline: {fit.message}; it is left out of the verdict."
+                    )
+                    continue
                 s_ok = int(np.sum(b.settling_time <= fz.settling_time))
                 r_ok = int(np.sum(b.rms_error <= fz.rms_error))
                 dominated[key] = (s_ok, r_ok)
+                gains = (
+                    f"Kp {_join(fit.Kp, '{:.0f}'.format)}, Kv {_join(fit.Kv, '{:.1f}'.format)}; "
+                    if fit is not None
+                    else ""
+                )
                 parts.append(
-                    f"{b_row.label} (peak torque {_join(b.peak_torque, '{:.0f}'.format)} vs fuzzy "
-                    f"{_join(fz.peak_torque, '{:.0f}'.format)} N m) settles at least as soon on "
+                    f"{b_row.label} ({gains}peak torque {_join(b.peak_torque, '{:.0f}'.format)} "
+                    f"vs fuzzy {_join(fz.peak_torque, '{:.0f}'.format)} N m, RMS torque "
+                    f"{_join(b.rms_torque, '{:.1f}'.format)} vs "
+                    f"{_join(fz.rms_torque, '{:.1f}'.format)} N m) settles at least as soon on "
                     f"{s_ok}/{n} joints and has an RMS error at least as low on {r_ok}/{n}."
                 )
             eq, mx = dominated.get("ctc_equal_peak"), dominated.get("ctc_max")
@@ -244,8 +267,9 @@ class Comparison:
         Columns: settling time (s, per joint), RMS error (deg), after-transient RMS error
         (deg), peak torque (N m), Kp range.
         """
+        w = max([30, *(len(r.label) for r in self.rows)])
         head = (
-            f"{'scenario':<12} {'controller':<30} {'settling time (s) j1/j2/j3':<28} "
+            f"{'scenario':<12} {'controller':<{w}} {'settling time (s) j1/j2/j3':<28} "
             f"{'RMS e (deg)':<22} {'RMS e after transient':<24} {'peak |tau| (N m)':<22} "
             f"{'Kp range':<14}"
         )
@@ -253,7 +277,7 @@ class Comparison:
         for r in self.rows:
             m = r.metrics
             lines.append(
-                f"{r.scenario:<12} {r.label:<30} {_join(m.settling_time, _fmt_t):<28} "
+                f"{r.scenario:<12} {r.label:<{w}} {_join(m.settling_time, _fmt_t):<28} "
                 f"{_join(np.rad2deg(m.rms_error), '{:.3g}'.format):<22} "
                 f"{_join(np.rad2deg(m.rms_error_after), '{:.2g}'.format):<24} "
                 f"{_join(m.peak_torque, '{:.0f}'.format):<22} "
@@ -262,10 +286,15 @@ class Comparison:
         return "\n".join(lines)
 
     def to_json(self, path: str | os.PathLike[str]) -> Path:
-        """Write rows, equal-peak scales, scenarios and verdicts as JSON (atomically)."""
+        """Write rows, equal-peak fits, scenarios and verdicts as JSON (atomically).
+
+        ``equal_peak_scale`` maps a scenario to its per-joint scales (a list; one number
+        in 0.1), ``equal_peak`` to the whole :meth:`EqualPeakFit.as_dict`.
+        """
         doc = {
             "rows": [r.as_dict() for r in self.rows],
-            "equal_peak_scale": self.equal_peak,
+            "equal_peak_scale": {k: f.scale.tolist() for k, f in self.equal_peak.items()},
+            "equal_peak": {k: f.as_dict() for k, f in self.equal_peak.items()},
             "scenarios": {k: s.summary() for k, s in self.scenarios.items()},
             "verdicts": self.verdicts(),
             "units": {
@@ -356,66 +385,218 @@ def _row(scenario: Scenario, key: str, res: SimulationResult) -> ComparisonRow:
     )
 
 
-def equal_peak_scale(
+@dataclass(frozen=True, eq=False)
+class EqualPeakFit:
+    """Per-joint gain scales of the fixed-gain CTC whose peak torque matches a target.
+
+    Joint j runs Kp_j = 300 s_j^2 (1/s^2), Kv_j = 35 s_j (1/s): its closed-loop poles scale
+    by s_j and the damping ratio stays the classical one.
+
+    Attributes:
+        scale: s_j per joint.
+        Kp: 300 s_j^2 per joint (1/s^2).
+        Kv: 35 s_j per joint (1/s).
+        target: the peak |tau_j| to match, per joint (N m).
+        peak: the peak |tau_j| of the run at ``scale`` (N m).
+        matched: every joint within ``rtol``: |peak_j / target_j - 1| <= rtol.
+        rtol: the relative tolerance.
+        runs: simulations used.
+        message: why it is not matched ("" when matched).
+
+    """
+
+    scale: np.ndarray
+    Kp: np.ndarray
+    Kv: np.ndarray
+    target: np.ndarray
+    peak: np.ndarray
+    matched: bool
+    rtol: float
+    runs: int
+    message: str = ""
+
+    @property
+    def mismatch(self) -> np.ndarray:
+        """peak_j / target_j - 1 per joint."""
+        return self.peak / self.target - 1.0
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (gains in 1/s^2 and 1/s, torques in N m)."""
+        return {
+            "scale": self.scale.tolist(),
+            "Kp": self.Kp.tolist(),
+            "Kv": self.Kv.tolist(),
+            "target_peak": self.target.tolist(),
+            "peak": self.peak.tolist(),
+            "mismatch": self.mismatch.tolist(),
+            "matched": self.matched,
+            "rtol": self.rtol,
+            "runs": self.runs,
+            "message": self.message,
+        }
+
+
+def equal_peak_gains(
     scenario: Scenario,
     model: Any,
     plant: Any,
-    target_peak: np.ndarray,
+    target_peak: Any,
     *,
     lo: float = 0.25,
     hi: float = 8.0,
-    iterations: int = 14,
-) -> tuple[float, SimulationResult]:
-    """Gain scale s with Kp = 300 s^2, Kv = 35 s whose peak torque matches ``target_peak``.
+    iterations: int = 40,
+    rtol: float = 1e-3,
+) -> tuple[EqualPeakFit, SimulationResult]:
+    """Per-joint gain scales s_j (Kp_j = 300 s_j^2, Kv_j = 35 s_j) matching ``target_peak``.
 
-    Bisection on log s for max_j peak_j(s) / target_j = 1 (the closed-loop poles scale by s,
-    the damping ratio stays the classical one). Returns s and the run at s; if even ``hi``
-    stays below the target, returns ``hi`` (and ``lo`` if ``lo`` already exceeds it).
+    The peak of joint j depends on every joint's gain, not only on s_j: the mass matrix
+    couples the joints (at the matched point of ``mass``, d log peak_3 / d log s_2 is about
+    0.7, comparable to the diagonal terms), so one joint at a time oscillates. The search
+    is Newton's method on g_j(log s) = log(peak_j / target_j), j = 1..n, with the
+    Jacobian by forward differences (n + 1 runs an iteration) and steps of at most a factor
+    1.5 in each s_j; a joint whose peak does not follow its own gain
+    (|d log peak_j / d log s_j| < 1e-3) is not moved. It stops when every
+    |peak_j / target_j - 1| <= ``rtol``. Where the target is the scenario's torque limit,
+    every scale from the one that first reaches the limit up matches: the search returns the
+    first it meets, so that joint's scale is not unique.
+
+    The result is never silently off: :attr:`EqualPeakFit.matched` is False, with the
+    reason in :attr:`EqualPeakFit.message`, when a joint needs a scale outside [lo, hi] or
+    the runs run out.
+
+    Args:
+        scenario: the scenario the runs use.
+        model: the controller's robot.
+        plant: the plant.
+        target_peak: peak |tau_j| to match, per joint (N m), > 0.
+        lo: smallest scale allowed.
+        hi: largest scale allowed.
+        iterations: most runs after the first one at s = 1 (clipped to [lo, hi]);
+            a Newton iteration costs n + 1.
+        rtol: relative tolerance on every joint's peak.
+
+    Returns:
+        The fit and the run at its scales.
 
     Raises:
         ConfigurationError: ``lo``/``hi`` not finite with 0 < lo < hi, ``iterations`` not
-            an integer in [0, 60] (each costs one simulation; 60 halvings reach float
-            precision), or ``target_peak`` not positive and finite.
+            an integer in [0, 60] (each costs one simulation), ``rtol`` not in (0, 0.1], or
+            ``target_peak`` not a 1-D array of positive finite torques, one per joint.
 
     """
     lo, hi = _positive_number("lo", lo), _positive_number("hi", hi)
     if not lo < hi:
-        raise ConfigurationError(f"need lo < hi for the gain-scale bisection; got lo={lo}, hi={hi}")
+        raise ConfigurationError(f"need lo < hi for the gain-scale search; got lo={lo}, hi={hi}")
     iterations = _count("iterations", iterations, 0, _MAX_BISECTIONS)
+    rtol = _positive_number("rtol", rtol)
+    if rtol > 0.1:
+        raise ConfigurationError(f"rtol must be in (0, 0.1] (relative peak error); got {rtol}")
     target = finite_array("target_peak", target_peak)
     if target.ndim != 1 or not (target > 0).all():
         raise ConfigurationError(
             f"target_peak must be a 1-D array of peak torques > 0 (N m), one per joint; "
             f"got {target.tolist()}"
         )
+    n = target.size
+    x_lo, x_hi = math.log(lo), math.log(hi)
 
-    def run(s: float) -> tuple[float, SimulationResult]:
+    def run(x: np.ndarray) -> tuple[np.ndarray, SimulationResult]:
+        s = np.exp(x)
         ctrl = classical_ctc(
             model,
             Kp=PAPER_KP * s * s,
             Kv=PAPER_KV * s,
-            name=f"CTC equal peak torque (x{s:.3g})",
+            name=_equal_peak_label(s, True),
             **_common(scenario),
         )
         res = scenario.run(ctrl, plant)
-        return float((np.abs(res.tau).max(axis=0) / target).max()), res
+        return np.abs(res.tau).max(axis=0), res
 
-    r_lo, res_lo = run(lo)
-    if r_lo >= 1.0:
-        return lo, res_lo
-    r_hi, res_hi = run(hi)
-    if r_hi <= 1.0:
-        return hi, res_hi
-    a, b = math.log(lo), math.log(hi)
-    best = (lo, res_lo)
-    for _ in range(iterations):
-        mid = 0.5 * (a + b)
-        r, res = run(math.exp(mid))
-        if r <= 1.0:
-            a, best = mid, (math.exp(mid), res)
-        else:
-            b = mid
-    return best
+    def done(peak: np.ndarray) -> np.ndarray:
+        return np.abs(peak / target - 1.0) <= rtol
+
+    x = np.full(n, min(max(0.0, x_lo), x_hi))
+    peak, res = run(x)
+    runs = 1
+    while not done(peak).all() and runs + n + 1 <= iterations + 1:
+        g = np.log(peak / target)
+        # Jacobian d log peak_j / d log s_k by forward differences (the joints are coupled)
+        J = np.empty((n, n))
+        for k in range(n):
+            xk = x.copy()
+            xk[k] += _FD_STEP if x[k] + _FD_STEP <= x_hi else -_FD_STEP
+            pk, _ = run(xk)
+            J[:, k] = (np.log(pk / target) - g) / (xk[k] - x[k])
+        runs += n
+        # a joint whose peak does not follow its own gain stays where it is
+        dx = np.zeros(n)
+        free = np.abs(np.diag(J)) >= _FLAT_SLOPE
+        if free.any():
+            dx[free] = np.linalg.lstsq(J[np.ix_(free, free)], -g[free], rcond=None)[0]
+        dx = np.clip(dx, -_MAX_LOG_STEP, _MAX_LOG_STEP)
+        x_new = np.clip(x + dx, x_lo, x_hi)
+        if np.array_equal(x_new, x):
+            break  # no move left inside [lo, hi]
+        x = x_new
+        peak, res = run(x)
+        runs += 1
+    ok = done(peak)
+    message = ""
+    if not ok.all():
+        bad = np.flatnonzero(~ok)
+        details = ", ".join(
+            f"joint {j + 1}: peak {peak[j]:.4g} N m vs target {target[j]:.4g} N m at "
+            f"s = {math.exp(x[j]):.4g}" + (" (a bound)" if x[j] in (x_lo, x_hi) else "")
+            for j in bad
+        )
+        message = (
+            f"peak torque not matched to {rtol:g} (relative) within s in [{lo:g}, {hi:g}] "
+            f"after {runs} runs: {details}; the peak of these joints is set by something "
+            f"other than the gains (feed-forward, disturbance, torque limit) or needs a "
+            f"wider [lo, hi]"
+        )
+        res.meta["controller"] = _equal_peak_label(np.exp(x), False)
+    s = np.exp(x)
+    fit = EqualPeakFit(
+        scale=s,
+        Kp=PAPER_KP * s * s,
+        Kv=PAPER_KV * s,
+        target=target,
+        peak=peak,
+        matched=bool(ok.all()),
+        rtol=rtol,
+        runs=runs,
+        message=message,
+    )
+    return fit, res
+
+
+def equal_peak_scale(
+    scenario: Scenario,
+    model: Any,
+    plant: Any,
+    target_peak: Any,
+    **options: Any,
+) -> tuple[np.ndarray, SimulationResult]:
+    """Per-joint scales s_j of :func:`equal_peak_gains` and the run; raise if not matched.
+
+    In 0.1 this returned one common scale (max_j peak_j / target_j = 1, binding on one
+    joint only) and a bound silently when the target was out of reach.
+
+    Raises:
+        ConfigurationError: as :func:`equal_peak_gains`, or the peaks are not matched
+            (the message names the joints, their peaks and the fix).
+
+    """
+    fit, res = equal_peak_gains(scenario, model, plant, target_peak, **options)
+    if not fit.matched:
+        raise ConfigurationError(fit.message)
+    return fit.scale, res
+
+
+def _equal_peak_label(s: np.ndarray, matched: bool) -> str:
+    scales = _join(s, "{:.3g}".format)
+    return f"CTC equal peak torque (x{scales})" if matched else f"CTC peaks NOT matched (x{scales})"
 
 
 def compare(
@@ -428,6 +609,7 @@ def compare(
     quiet: bool = True,
     progress: Callable[[str], None] | None = None,
     progress_bar: bool | None = None,
+    executor: Any = None,
 ) -> Comparison:
     """Run every controller on every scenario; add the equal-peak-torque CTC baseline.
 
@@ -436,11 +618,17 @@ def compare(
         controllers: keys of :data:`CONTROLLERS`.
         model: the controller's nominal robot (default ``load_puma()``).
         scheduler: fuzzy gain scheduler (default ``paper_scheduler``).
-        equal_peak: add ``ctc_equal_peak`` (needs ``fuzzy`` among ``controllers``).
+        equal_peak: add ``ctc_equal_peak`` (needs ``fuzzy`` among ``controllers``): fixed
+            gains whose peak torque matches the fuzzy CTC's on every joint
+            (:func:`equal_peak_gains`).
         quiet: no per-run progress bars.
         progress: called with a short message before each run (the CLI prints it).
         progress_bar: a tqdm bar over the runs (a widget in Jupyter); None (default):
             shown in Jupyter or on a terminal, unless ``progress`` is given.
+        executor: None (every run here, in order) or an object with ``submit(fn, *args)``
+            (``concurrent.futures``, a dask ``Client``): the controller runs of all
+            scenarios are submitted at once, then the equal-peak searches, one task per
+            scenario (their runs depend on each other). The numbers do not depend on it.
 
     Raises:
         ConfigurationError: empty, duplicated or unknown scenario or controller names.
@@ -448,6 +636,8 @@ def compare(
             of the runs finished so far and ``planned`` the number of runs planned.
 
     """
+    from .executors import TasksInterrupted, run_tasks
+
     names = _names(
         "scenarios", scenarios, (str, Scenario), ["paper"], "the names `puma-fuzzy scenarios` lists"
     )
@@ -468,15 +658,17 @@ def compare(
         from ..control.controllers import _default_scheduler
 
         scheduler = _default_scheduler(model.nv)
-    rows: list[ComparisonRow] = []
     results: dict[tuple[str, str], SimulationResult] = {}
-    scales: dict[str, float] = {}
+    fits: dict[str, EqualPeakFit] = {}
+    with_eq = equal_peak and "fuzzy" in controllers
+    per_scenario = len(controllers) + int(with_eq)
     bar = _progress_bar(
         progress_bar if progress is None or progress_bar is not None else False,
-        total=len(scs) * (len(controllers) + int(equal_peak and "fuzzy" in controllers)),
+        total=len(scs) * per_scenario,
         desc="compare",
         unit="run",
     )
+    plants = {sc.name: sc.plant(model) for sc in scs}
 
     def step(message: str) -> None:
         if progress:
@@ -484,42 +676,103 @@ def compare(
         if bar is not None:
             bar.set_postfix_str(message)
 
+    def tick(n: int = 1) -> None:
+        if bar is not None:
+            bar.update(n)
+
+    def fit_task(sc: Scenario) -> tuple[Any, ...]:
+        target = np.abs(results[(sc.name, "fuzzy")].tau).max(axis=0)
+        return (sc, model, plants[sc.name], target)
+
+    def keep_fit(sc: Scenario, fit: EqualPeakFit, res: SimulationResult) -> None:
+        fits[sc.name] = fit
+        results[(sc.name, "ctc_equal_peak")] = res
+
     try:
-        for sc in scs:
-            plant = sc.plant(model)
-            for key in controllers:
-                step(f"{sc.name}: {key}")
-                ctrl = make_controller(key, model, sc, scheduler)
-                res = sc.run(ctrl, plant, quiet=quiet)
+        if executor is None:
+            for sc in scs:
+                for key in controllers:
+                    step(f"{sc.name}: {key}")
+                    results[(sc.name, key)] = _run_controller(
+                        key, model, sc, scheduler, plants[sc.name], quiet
+                    )
+                    tick()
+                if with_eq:
+                    step(f"{sc.name}: ctc_equal_peak (search for the per-joint gain scales)")
+                    keep_fit(sc, *_fit_equal_peak(*fit_task(sc)))
+                    tick()
+        else:
+            pairs = [(sc, key) for sc in scs for key in controllers]
+            step(f"{len(pairs)} controller runs on the executor")
+            tasks = [(key, model, sc, scheduler, plants[sc.name], True) for sc, key in pairs]
+            try:
+                out = run_tasks(_run_controller, tasks, executor=executor, progress=False)
+            except TasksInterrupted as exc:
+                for i, res in exc.done.items():
+                    results[(pairs[i][0].name, pairs[i][1])] = res
+                raise
+            for (sc, key), res in zip(pairs, out, strict=True):
                 results[(sc.name, key)] = res
-                rows.append(_row(sc, key, res))
-                if bar is not None:
-                    bar.update(1)
-            if equal_peak and (sc.name, "fuzzy") in results:
-                step(f"{sc.name}: ctc_equal_peak (bisection on the gain scale)")
-                target = np.abs(results[(sc.name, "fuzzy")].tau).max(axis=0)
-                s, res = equal_peak_scale(sc, model, plant, target)
-                scales[sc.name] = s
-                results[(sc.name, "ctc_equal_peak")] = res
-                rows.append(_row(sc, "ctc_equal_peak", res))
-                if bar is not None:
-                    bar.update(1)
+            tick(len(pairs))
+            if with_eq:
+                step(f"{len(scs)} equal-peak searches on the executor")
+                fit_tasks = [fit_task(sc) for sc in scs]
+                try:
+                    found = run_tasks(_fit_equal_peak, fit_tasks, executor=executor, progress=False)
+                except TasksInterrupted as exc:
+                    for i, (fit, res) in exc.done.items():
+                        keep_fit(scs[i], fit, res)
+                    raise
+                for sc, (fit, res) in zip(scs, found, strict=True):
+                    keep_fit(sc, fit, res)
+                tick(len(scs))
     except KeyboardInterrupt as exc:
         # keep what is done: the caller (e.g. the CLI) can still write the finished runs
-        done = {r.scenario for r in rows}
-        exc.partial = Comparison(  # type: ignore[attr-defined]
-            tuple(rows), results, scales, {s.name: s for s in scs if s.name in done}
-        )
-        per_scenario = len(controllers) + int(equal_peak and "fuzzy" in controllers)
+        exc.partial = _assemble(scs, controllers, results, fits)  # type: ignore[attr-defined]
         exc.planned = len(scs) * per_scenario  # type: ignore[attr-defined]
         raise
     finally:
         if bar is not None:
             bar.close()
-    return Comparison(tuple(rows), results, scales, {s.name: s for s in scs})
+    return _assemble(scs, controllers, results, fits)
 
 
-_MAX_BISECTIONS = 60
+def _run_controller(
+    key: str, model: Any, scenario: Scenario, scheduler: Any, plant: Any, quiet: bool
+) -> SimulationResult:
+    """One controller's run on one scenario (a module-level task: picklable)."""
+    return scenario.run(make_controller(key, model, scenario, scheduler), plant, quiet=quiet)
+
+
+def _fit_equal_peak(
+    scenario: Scenario, model: Any, plant: Any, target: np.ndarray
+) -> tuple[EqualPeakFit, SimulationResult]:
+    """Run the equal-peak search of one scenario (a module-level task: picklable)."""
+    return equal_peak_gains(scenario, model, plant, target)
+
+
+def _assemble(
+    scs: list[Scenario],
+    controllers: Sequence[str],
+    results: dict[tuple[str, str], SimulationResult],
+    fits: dict[str, EqualPeakFit],
+) -> Comparison:
+    """Build the comparison of the finished runs, rows in scenario then controller order."""
+    rows = [
+        _row(sc, key, results[(sc.name, key)])
+        for sc in scs
+        for key in (*controllers, "ctc_equal_peak")
+        if (sc.name, key) in results
+    ]
+    done = {r.scenario for r in rows}
+    ordered = {k: results[k] for k in ((r.scenario, r.controller) for r in rows)}
+    return Comparison(tuple(rows), ordered, fits, {s.name: s for s in scs if s.name in done})
+
+
+_MAX_BISECTIONS = 60  # runs of one equal-peak search at most
+_FD_STEP = 0.01  # log s step of the forward differences
+_FLAT_SLOPE = 1e-3  # |d log peak_j / d log s_j| below this: the peak does not follow the gain
+_MAX_LOG_STEP = math.log(1.5)  # largest change of log s_j in one Newton step
 
 
 def _names(what: str, values: Any, kind: Any, example: list[str], choices: str) -> tuple:
