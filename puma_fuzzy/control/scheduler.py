@@ -422,6 +422,7 @@ def paper_scheduler(
     mode: str = "magnitude",
     n_points: int | None = None,
     tabulate: bool = True,
+    peak: float = 0.5,
 ) -> FuzzyGainScheduler:
     """Build the paper's scheduler: Kp from x_p = sat(G1 e), Kv from x_v = sat(G2 e').
 
@@ -431,8 +432,10 @@ def paper_scheduler(
     K = K_nom + dK u with K_nom = (K_min + K_max)/2, dK = (K_max - K_min) / (2 * 5/6)
     (a negative error lowers the gain). ``n_points`` selects a discretised centroid;
     ``tabulate=False`` runs the general exact kernel instead of the exact table.
+    ``peak`` places the SN/SP peaks of :func:`~puma_fuzzy.fuzzy.paper_fis` (0.5: Fig. 2);
+    u_max = (2 + peak)/3 follows from the system's output range.
     """
-    fis = paper_fis(n_points=n_points)
+    fis = paper_fis(peak, n_points=n_points)
     return FuzzyGainScheduler(
         fis,
         fis,
@@ -460,6 +463,7 @@ def zhao_scheduler(
     Kv_min: Any = KV_BOUNDS_DEFAULT[0],
     Kv_max: Any = KV_BOUNDS_DEFAULT[1],
     n_points: int | None = None,
+    and_method: str = "min",
 ) -> FuzzyGainScheduler:
     """Two-input scheduler after Zhao, Tomizuka & Isaka (IEEE T-SMC 23(5), 1993).
 
@@ -467,9 +471,11 @@ def zhao_scheduler(
     factors K'p, K'd in [0, 1] (:func:`~puma_fuzzy.fuzzy.zhao_fis`), mapped linearly from
     their output range [1/3, 2/3] onto [K_min, K_max]: K = K_min + (K_max - K_min) K'.
     Zhao's third table (alpha, for the integral gain) is not used: CTC has no I term.
+    ``and_method``: ``"min"`` (default) or ``"prod"`` for the AND of e and de
+    (:func:`~puma_fuzzy.fuzzy.zhao_fis`).
     """
-    kp = zhao_fis("kp", n_points=n_points)
-    kd = zhao_fis("kd", n_points=n_points)
+    kp = zhao_fis("kp", n_points=n_points, and_method=and_method)
+    kd = zhao_fis("kd", n_points=n_points, and_method=and_method)
     return FuzzyGainScheduler(
         kp,
         kd,
