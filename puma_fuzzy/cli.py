@@ -144,6 +144,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-results", action="store_true", help="also save every run as .npz")
     _add_run_options(p)
 
+    p = sub.add_parser(
+        "study",
+        help="tune fixed gains, the fuzzy scheduler and a ramp schedule at equal budget; write "
+        "JSON and PNG fronts (docs/study.md)",
+    )
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--quick", action="store_true", help="a small budget (about a minute; for tests)"
+    )
+    p.add_argument("--trials", type=int, help="candidates per tuning run (default 96; quick 16)")
+    p.add_argument("--sampler", choices=("tpe", "cmaes", "random"), help="optuna sampler (tpe)")
+    p.add_argument("--seed", type=int, help="seed of plants, noise and sampler (default 0)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress output")
+
     p = sub.add_parser("animate", help="write a saved result as a standalone meshcat HTML page")
     p.add_argument("result", help="result file (.npz) from `puma-fuzzy simulate`")
     p.add_argument("--html", required=True, help="output HTML file")
@@ -329,6 +343,29 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from .studies.study import QUICK, STANDARD, run_study
+
+    out = Path(args.out)
+    _check_output_dir(out)
+    settings = QUICK if args.quick else STANDARD
+    changes = {
+        k: v
+        for k, v in (("n_trials", args.trials), ("sampler", args.sampler), ("seed", args.seed))
+        if v is not None
+    }
+    if changes.get("n_trials", 1) < 1:
+        raise ConfigurationError(f"--trials must be >= 1; got {args.trials}")
+    settings = replace(settings, **changes)
+    report = run_study(settings, out, log=None if args.quiet else (lambda m: _say(False, m)))
+    _say(args.quiet, f"wrote {out / 'study.json'} and {len(report['figures'])} figures in "
+         f"{report['seconds']:.0f} s")  # fmt: skip
+    print(report["verdict"])
+    return 0
+
+
 def _cmd_animate(args: argparse.Namespace) -> int:
     from .results.result import SimulationResult
 
@@ -358,6 +395,7 @@ _COMMANDS = {
     "scenarios": _cmd_scenarios,
     "simulate": _cmd_simulate,
     "compare": _cmd_compare,
+    "study": _cmd_study,
     "animate": _cmd_animate,
 }
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +26,15 @@ from .conditions import Conditions
 from .cost import Cost, term_values
 from .families import Family
 
-__all__ = ["SAMPLERS", "Evaluation", "TuningResult", "evaluate", "evaluate_candidates", "tune"]
+__all__ = [
+    "SAMPLERS",
+    "Evaluation",
+    "TuningInterrupted",
+    "TuningResult",
+    "evaluate",
+    "evaluate_candidates",
+    "tune",
+]
 
 SAMPLERS = ("tpe", "cmaes", "random")
 
@@ -154,8 +162,8 @@ class Evaluation:
         plants, starts and noise): the differences are paired. Percentile bootstrap with
         ``n_boot`` resamples from ``numpy.random.default_rng(seed)``.
 
-        Returns ``mean``, ``low``, ``high``, ``relative`` (mean / mean of ``other``) and
-        ``n`` (conditions).
+        Returns ``mean``, ``low``, ``high``, ``base`` (the mean of ``other``), ``relative``
+        (mean / base) and ``n`` (conditions).
         """
         a = self.cost if term == "cost" else self.terms[term]
         b = other.cost if term == "cost" else other.terms[term]
@@ -175,6 +183,7 @@ class Evaluation:
             "mean": float(d.mean()),
             "low": float(lo),
             "high": float(hi),
+            "base": base,
             "relative": float(d.mean() / base) if base != 0 else math.nan,
             "n": int(d.size),
         }
@@ -301,6 +310,15 @@ class TuningResult:
             f"TuningResult({self.family!r}, {len(self.trials)} trials, best {self.best_value:.4g}"
             f"{ho}; .best_params, .trials, .front(), .held_out)"
         )
+
+
+class TuningInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`tune`; ``.result`` is the TuningResult of the finished batches."""
+
+    def __init__(self, result: TuningResult | None):
+        done = 0 if result is None else len(result.trials)
+        super().__init__(f"tuning interrupted after {done} evaluated candidates; see .result")
+        self.result = result
 
 
 # ---- the optimiser loop ------------------------------------------------------------------------
@@ -467,18 +485,12 @@ def tune(
                 )
             if bar is not None:
                 bar.update(1)
+    except KeyboardInterrupt as exc:
+        partial = _result(family, trials, n, None, {}) if trials else None
+        raise TuningInterrupted(partial) from exc
     finally:
         if bar is not None:
             bar.close()
-    feasible = [t for t in trials if t["feasible"]]
-    best = min(feasible or trials, key=lambda t: (t["value"], t["number"]))
-    best_params = {
-        **{k: np.asarray(v) for k, v in best["params"].items()},
-        **{k: np.broadcast_to(v, (n,)).copy() for k, v in family.fixed.items()},
-    }
-    ho = None
-    if held_out is not None:
-        ho = evaluate(family, nominal, best_params, held_out, cost, options)
     settings = {
         "sampler": sampler,
         "seed": seed,
@@ -490,13 +502,31 @@ def tune(
         "space": {k: vars(p).copy() for k, p in family.space.items()},
         "fixed": {k: v.tolist() for k, v in family.fixed.items()},
     }
+    result = _result(family, trials, n, None, settings)
+    if held_out is None:
+        return result
+    ho = evaluate(family, nominal, result.best_params, held_out, cost, options)
+    return replace(result, held_out=ho)
+
+
+def _result(
+    family: Family, trials: list[dict[str, Any]], n: int, held_out: Evaluation | None,
+    settings: dict[str, Any],
+) -> TuningResult:  # fmt: skip
+    """Return the TuningResult of ``trials``: the best feasible (else the least infeasible)."""
+    feasible = [t for t in trials if t["feasible"]]
+    best = min(feasible or trials, key=lambda t: (t["value"], t["number"]))
+    best_params = {
+        **{k: np.asarray(v) for k, v in best["params"].items()},
+        **{k: np.broadcast_to(v, (n,)).copy() for k, v in family.fixed.items()},
+    }
     return TuningResult(
         family=family.name,
         best_params=best_params,
         best_value=float(best["value"]),
         best_terms=dict(best["terms"]),
         trials=trials,
-        held_out=ho,
+        held_out=held_out,
         settings=settings,
     )
 
