@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from ..errors import ConfigurationError
 from .disturbances import MeasurementNoise
@@ -185,8 +186,9 @@ class SensorState:
         fc = sensor.velocity_cutoff
         self.alpha = None if fc is None else -math.expm1(-2.0 * math.pi * fc * self.period)
         self.delay = sensor.delay
-        self._q_prev: np.ndarray | None = None
-        self._v_f: np.ndarray | None = None
+        self._q_prev = np.zeros_like(self.v0)
+        self._v_f = np.zeros_like(self.v0)
+        self._first = True
         self._pending: tuple[Any, Any, Any] | None = None
 
     @property
@@ -206,18 +208,19 @@ class SensorState:
 
     def measure(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return (q_m, v_m) at the next control update from the noisy (q, v), each (B, n)."""
-        qm = self.quantise(q)
-        if self.difference:
-            if self._q_prev is None:
-                vm = self.v0.copy()
-            else:
-                vm = (qm - self._q_prev) / self.period
-            self._q_prev = qm
-        else:
-            vm = v
-        if self.alpha is not None:
-            vm = vm if self._v_f is None else self._v_f + self.alpha * (vm - self._v_f)
-            self._v_f = vm
+        qm, vm = _measure(
+            q,
+            v,
+            -1.0 if self.r is None else self.r,
+            self.difference,
+            -1.0 if self.alpha is None else self.alpha,
+            self.period,
+            self._first,
+            self.v0,
+            self._q_prev,
+            self._v_f,
+        )
+        self._first = False
         return qm, vm
 
     def apply(self, tau: np.ndarray, Kp: Any, Kv: Any) -> tuple[np.ndarray, Any, Any]:
@@ -228,3 +231,30 @@ class SensorState:
         out = now if self._pending is None else self._pending
         self._pending = now
         return out
+
+
+@njit(cache=True)
+def _measure(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma: no cover
+    """Apply encoder (r > 0), difference velocity and filter (alpha >= 0); update the state.
+
+    Elementwise the same operations as r * floor(q / r), (q_m - q_prev) / Ts and
+    v_f + alpha (v_m - v_f).
+    """
+    qm = np.empty_like(q)
+    vm = np.empty_like(q)
+    for b in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            x = q[b, j]
+            if r > 0.0:
+                x = r * np.floor(x / r)
+            if difference:
+                y = v0[b, j] if first else (x - q_prev[b, j]) / Ts
+            else:
+                y = v[b, j]
+            if alpha >= 0.0 and not first:
+                y = v_f[b, j] + alpha * (y - v_f[b, j])
+            qm[b, j] = x
+            vm[b, j] = y
+            q_prev[b, j] = x
+            v_f[b, j] = y
+    return qm, vm
