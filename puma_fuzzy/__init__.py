@@ -24,7 +24,9 @@ from .control.controllers import (
     max_gain_ctc,
     pd_gravity,
 )
+from .control.ramp_scheduler import RampScheduler
 from .control.scheduler import FuzzyGainScheduler, paper_scheduler, zhao_scheduler
+from .control.stacked import StackedController
 from .errors import (
     ConfigurationError,
     DivergenceError,
@@ -55,7 +57,11 @@ from .sim.scenarios import SCENARIOS, Scenario, get_scenario
 from .sim.simulate import simulate
 from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
 from .studies.compare import CONTROLLERS, Comparison, compare
+from .studies.conditions import Conditions
+from .studies.cost import Cost
+from .studies.families import Family, FixedGains, FuzzyFamily, Param, RampFamily
 from .studies.monte_carlo import MonteCarloResult, monte_carlo
+from .studies.tune import Evaluation, TuningInterrupted, TuningResult, evaluate, tune
 from .studies.uncertainty import (
     Fixed,
     LogNormal,
@@ -164,6 +170,21 @@ __all__ = [
     "Uniform",
     "monte_carlo",
     "plot_error_envelope",
+    # tuning controller families (the extra [tune])
+    "Conditions",
+    "Cost",
+    "Evaluation",
+    "Family",
+    "FixedGains",
+    "FuzzyFamily",
+    "Param",
+    "RampFamily",
+    "RampScheduler",
+    "StackedController",
+    "TuningInterrupted",
+    "TuningResult",
+    "evaluate",
+    "tune",
     "plot_metric_distributions",
     "simulate_batch",
     "stack_models",
