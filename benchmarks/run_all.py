@@ -1,9 +1,10 @@
-"""Run every benchmark in one command: the fuzzy engine, then the simulations.
+"""Run every benchmark in one command: the fuzzy engine, the simulations, dask.distributed.
 
-    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 5 minutes on 2 cores
+    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 10 minutes on 2 cores
 
 ``--rtb-python`` (or ``$RTB_PYTHON``) names the interpreter of a separate venv with
-``roboticstoolbox-python`` for the simulation peer; ``--quick`` shortens the simulation runs.
+``roboticstoolbox-python`` for the simulation peer; ``--quick`` shortens the simulation and
+distributed runs (bench_distributed.py needs the extra ``[distributed]``).
 Each script runs with this interpreter, one after the other (they would compete for the
 cores otherwise). Exit status: non-zero if a script failed.
 """
@@ -29,7 +30,8 @@ def main() -> int:
         sim += ["--rtb-python", args.rtb_python]
     if args.quick:
         sim.append("--quick")
-    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim]
+    dist = [os.path.join(HERE, "bench_distributed.py")] + (["--quick"] if args.quick else [])
+    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim, dist]
     failed = 0
     for cmd in scripts:
         name = os.path.basename(cmd[0])
