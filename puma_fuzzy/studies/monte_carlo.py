@@ -316,7 +316,7 @@ def _per_plant_settings(
             )
         rows["disturbance"] = list(shared.pop("disturbance"))
     noise = shared.pop("noise", None)
-    sensor = shared.get("sensor")
+    sensor: Any = shared.get("sensor")
     if noise is None and getattr(sensor, "noise", None) is not None:
         # the sensor's noise is the run's noise= (simulate_batch does the same): taken out
         # here so that plant i keeps stream i in whichever chunk it runs
