@@ -1,10 +1,10 @@
-"""Run every benchmark in one command: the fuzzy engine, the simulations, dask.distributed.
+"""Run every benchmark in one command: the fuzzy engine, the simulations, dask, the tuner.
 
-    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 10 minutes on 2 cores
+    python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 15 minutes on 2 cores
 
 ``--rtb-python`` (or ``$RTB_PYTHON``) names the interpreter of a separate venv with
-``roboticstoolbox-python`` for the simulation peer; ``--quick`` shortens the simulation and
-distributed runs (bench_distributed.py needs the extra ``[distributed]``).
+``roboticstoolbox-python`` for the simulation peer; ``--quick`` shortens the simulation,
+distributed and tuner runs (bench_distributed.py needs the extra ``[distributed]``).
 Each script runs with this interpreter, one after the other (they would compete for the
 cores otherwise). Exit status: non-zero if a script failed.
 """
@@ -31,7 +31,8 @@ def main() -> int:
     if args.quick:
         sim.append("--quick")
     dist = [os.path.join(HERE, "bench_distributed.py")] + (["--quick"] if args.quick else [])
-    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim, dist]
+    tune = [os.path.join(HERE, "bench_tune.py")] + (["--quick"] if args.quick else [])
+    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim, dist, tune]
     failed = 0
     for cmd in scripts:
         name = os.path.basename(cmd[0])
