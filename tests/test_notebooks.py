@@ -29,6 +29,7 @@ def test_the_notebooks_exist():
         "03_fuzzy_scheduler",
         "04_robustness",
         "05_other_robot",
+        "06_tuned_study",
     ]
 
 
