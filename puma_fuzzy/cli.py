@@ -154,7 +154,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--quick", action="store_true", help="a small budget (about a minute; for tests)"
     )
     p.add_argument("--trials", type=int, help="candidates per tuning run (default 96; quick 16)")
-    p.add_argument("--sampler", choices=("tpe", "cmaes", "random"), help="optuna sampler (tpe)")
+    p.add_argument(
+        "--sampler",
+        choices=("tpe", "cmaes", "random"),
+        help="use only this optuna sampler (default: TPE and CMA-ES, which must agree)",
+    )
     p.add_argument("--seed", type=int, help="seed of plants, noise and sampler (default 0)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress output")
 
@@ -353,7 +357,11 @@ def _cmd_study(args: argparse.Namespace) -> int:
     settings = QUICK if args.quick else STANDARD
     changes = {
         k: v
-        for k, v in (("n_trials", args.trials), ("sampler", args.sampler), ("seed", args.seed))
+        for k, v in (
+            ("n_trials", args.trials),
+            ("samplers", None if args.sampler is None else (args.sampler,)),
+            ("seed", args.seed),
+        )
         if v is not None
     }
     if changes.get("n_trials", 1) < 1:

@@ -29,8 +29,11 @@ def test_report_holds_every_family_set_and_figure(study):
     assert set(rep["sets"]) == {"nominal", "mismatch_noise"}
     for entry in rep["sets"].values():
         assert tuple(entry["families"]) == FAMILIES
+        middle = QUICK.lambdas[len(QUICK.lambdas) // 2]
         for fam in entry["families"].values():
-            assert [r["lambda"] for r in fam["runs"]] == list(QUICK.lambdas)
+            plan = [(lam, QUICK.samplers[0]) for lam in QUICK.lambdas]
+            plan += [(middle, smp) for smp in QUICK.samplers[1:]]
+            assert [(r["lambda"], r["sampler"]) for r in fam["runs"]] == plan
             budget = -(-QUICK.n_trials // QUICK.batch_size) * QUICK.batch_size
             assert all(len(r["trials"]) == budget for r in fam["runs"])
     for name in ("front_nominal_variation_rate", "front_mismatch_noise_variation_rate",
@@ -56,7 +59,7 @@ def test_every_family_starts_from_the_classical_ctc(study):
 def test_held_out_cost_of_the_fixed_winner_recomputed_with_simulate(study):
     _, rep = study
     entry = rep["sets"]["nominal"]
-    run = next(r for r in entry["families"]["fixed per joint"]["runs"] if r["held_out"])
+    run = [r for r in entry["families"]["fixed per joint"]["runs"] if r["held_out"]][-1]
     Kp, Kv = (np.array(run["best_params"][k]) for k in ("Kp", "Kv"))
     robot = pf.load_puma()
     _, held = condition_sets(robot, QUICK)["nominal"]
@@ -76,16 +79,23 @@ def test_held_out_cost_of_the_fixed_winner_recomputed_with_simulate(study):
 def test_paired_numbers_and_verdicts_follow_from_the_held_out_costs(study):
     _, rep = study
     for set_name, entry in rep["sets"].items():
-        base = np.array(entry["held_out"]["fixed per joint"]["cost"])
         for fam in FAMILIES[1:]:
-            p = entry["paired_vs_fixed"][fam]["cost"]
-            d = np.array(entry["held_out"][fam]["cost"]) - base
-            assert p["mean"] == pytest.approx(d.mean())
-            assert p["low"] <= p["mean"] <= p["high"]
-            word = ("lower (better)" if p["high"] < 0 else "higher (worse)" if p["low"] > 0
-                    else "not significantly different")  # fmt: skip
+            signs = []
+            for sampler in QUICK.samplers:
+                held = entry["held_out"][sampler]
+                base = np.array(held["fixed per joint"]["cost"])
+                p = entry["paired_vs_fixed"][fam][sampler]["cost"]
+                d = np.array(held[fam]["cost"]) - base
+                assert p["mean"] == pytest.approx(d.mean())
+                assert p["low"] <= p["mean"] <= p["high"]
+                signs.append(-1 if p["high"] < 0 else 1 if p["low"] > 0 else 0)
+            word = "no consistent difference"
+            if all(x == -1 for x in signs):
+                word = "better"
+            elif all(x == 1 for x in signs):
+                word = "worse"
             line = next(v for v in rep["verdicts"] if v.startswith(f"[{set_name}] {fam}"))
-            assert line.endswith(word)
+            assert line.endswith(": " + word)
     assert rep["verdict"]
 
 
@@ -106,7 +116,12 @@ def test_fronts_are_nondominated_and_feasible(study):
 
 def test_measurement_adds_torque_only_where_it_is_imperfect(study):
     _, rep = study
-    nom = [t for d in rep["sets"]["nominal"]["families"].values() for r in d["runs"] for t in r["trials"]]
+    nom = [
+        t
+        for d in rep["sets"]["nominal"]["families"].values()
+        for r in d["runs"]
+        for t in r["trials"]
+    ]
     mis = [t for d in rep["sets"]["mismatch_noise"]["families"].values() for r in d["runs"]
            for t in r["trials"] if t["feasible"]]  # fmt: skip
     assert all(t["terms"]["noise_torque"] == 0.0 for t in nom)

@@ -15,8 +15,11 @@ Every family gets the same optimiser, budget and seeds, on the same conditions:
   subscript 0 the paper's classical CTC on the same conditions) for several :math:`\lambda`;
   the Pareto fronts are the non-dominated trials of all :math:`\lambda`, also against the
   noise-induced torque on ``mismatch_noise``.
-- **held out**: each family's winner (the middle :math:`\lambda`) on new plants (another seed),
-  other initial errors and a longer run; paired bootstrap intervals against the fixed gains.
+- **held out**: each family's winner at the middle :math:`\lambda`, tuned once per sampler
+  (TPE and CMA-ES), on new plants (another seed), other initial errors and a longer run;
+  paired bootstrap intervals against the fixed gains tuned by the same sampler. A difference
+  counts only when it holds for every sampler (:func:`outcome`): the optimisers' own spread
+  is as large as the differences between families on these flat landscapes.
 
 :func:`run_study` returns a JSON-ready dict (every number) and writes the figures when given
 a directory; ``puma-fuzzy study --out DIR`` is the command line (``--quick``: a small budget
@@ -49,7 +52,9 @@ class StudySettings:
     Attributes:
         n_trials, batch_size: optimiser budget per (family, condition set, lambda).
         lambdas: weights of the torque-variation term.
-        sampler, seed: optuna sampler and seed (the same for every family).
+        samplers: optuna samplers; the first traces the fronts over every lambda, each tunes
+            the middle lambda (the held-out winners), the same seed for every family.
+        seed: seed of the samplers, the plants and the noise.
         t_final, held_out_t_final: run lengths of tuning and held-out runs.
         n_plants, held_out_plants: plants drawn for ``mismatch_noise`` (tuning, held out).
         dt: integrator step; control_dt: control period.
@@ -60,7 +65,7 @@ class StudySettings:
     n_trials: int = 96
     batch_size: int = 24
     lambdas: tuple[float, ...] = (0.03, 0.3, 3.0)
-    sampler: str = "tpe"
+    samplers: tuple[str, ...] = ("tpe", "cmaes")
     seed: int = 0
     t_final: float = 2.0
     held_out_t_final: float = 4.0
@@ -163,18 +168,103 @@ def condition_sets(nominal: Any, s: StudySettings) -> dict[str, tuple[Conditions
     return {"nominal": nominal_sets, "mismatch_noise": mismatch_sets}
 
 
-def _verdict(name: str, p: dict[str, float]) -> str:
-    pct, lo, hi = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
-    if p["high"] < 0:
-        word = "lower (better)"
-    elif p["low"] > 0:
-        word = "higher (worse)"
-    else:
-        word = "not significantly different"
+def outcome(by_sampler: dict[str, dict[str, Any]]) -> str:
+    """Return "better", "worse" or "no consistent difference" from the held-out cost pairs.
+
+    A schedule is better (worse) than tuned fixed gains only when, for every sampler, the
+    95 % interval of its paired held-out cost difference lies below (above) zero.
+    """
+    pairs = [p["cost"] for p in by_sampler.values()]
+    if all(p["high"] < 0 for p in pairs):
+        return "better"
+    if all(p["low"] > 0 for p in pairs):
+        return "worse"
+    return "no consistent difference"
+
+
+def _verdict(name: str, by_sampler: dict[str, dict[str, Any]]) -> str:
+    parts = []
+    for sampler, pairs in by_sampler.items():
+        p = pairs["cost"]
+        pct, lo, hi = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
+        parts.append(f"{sampler} {pct:+.1f} % [{lo:+.1f}, {hi:+.1f}]")
     return (
-        f"{name}: cost {pct:+.1f} % against tuned fixed gains (95 % interval "
-        f"[{lo:+.1f}, {hi:+.1f}] %), {word}"
+        f"{name}: held-out cost against tuned fixed gains (95 % interval) "
+        f"{'; '.join(parts)}: {outcome(by_sampler)}"
     )
+
+
+def _tune_set(
+    robot: Any, cond: Conditions, held: Conditions, s: StudySettings, progress: bool | None,
+    say: Any, t_start: float,
+) -> dict[str, Any]:  # fmt: skip
+    """Tune every family on one condition set; its report entry."""
+    from ..control.controllers import PAPER_KP, PAPER_KV
+
+    ctrl_opts = {"torque_limit": "urdf"}
+    classical = FixedGains(Kp=Param(1.0, 2.0), Kv=Param(1.0, 2.0), name="classical CTC")
+    paper = {"Kp": PAPER_KP, "Kv": PAPER_KV}
+    ref = evaluate(classical, robot, paper, cond, Cost({"ise": 1.0, "variation_rate": 0.0}),
+                   ctrl_opts)  # fmt: skip
+    scales = {k: float(ref.terms[k].mean()) for k in ("ise", "variation_rate")}
+    middle = s.lambdas[len(s.lambdas) // 2]
+
+    def cost(lam: float) -> Cost:
+        return Cost({"ise": 1.0, "variation_rate": lam, "noise_torque": 0.0}, scales=scales)
+
+    entry: dict[str, Any] = {
+        "conditions": cond.describe(),
+        "held_out_conditions": held.describe(),
+        "scales": scales,
+        "middle_lambda": middle,
+        "classical_held_out": evaluate(
+            classical, robot, paper, held, cost(middle), ctrl_opts
+        ).to_dict(),  # fmt: skip
+        "families": {},
+        "held_out": {},
+    }
+    held_evals: dict[str, dict[str, Any]] = {sampler: {} for sampler in s.samplers}
+    for fam in _families():
+        runs = []
+        # the fronts: every lambda with the first sampler; the winners: the middle lambda
+        # with every sampler (two optimisers must agree before a difference counts)
+        plan = [(lam, s.samplers[0]) for lam in s.lambdas]
+        plan += [(middle, smp) for smp in s.samplers[1:]]
+        for lam, sampler in plan:
+            res = tune(
+                fam,
+                robot,
+                cond,
+                cost(lam),
+                n_trials=s.n_trials,
+                batch_size=s.batch_size,
+                sampler=sampler,
+                seed=s.seed,
+                held_out=held if lam == middle else None,
+                controller_options=ctrl_opts,
+                progress=progress,
+                initial=_starts(fam),
+            )
+            say(f"  {fam.name:24s} {sampler:6s} lambda={lam:<6g} best {res.best_value:.4g}"
+                f" ({time.perf_counter() - t_start:.0f} s)")  # fmt: skip
+            runs.append({"lambda": lam, "sampler": sampler, **res.to_dict()})
+            if res.held_out is not None:
+                held_evals[sampler][fam.name] = res.held_out
+        trials = [t for r in runs for t in r["trials"]]
+        entry["families"][fam.name] = {
+            "runs": runs,
+            "front_variation": _front(trials, "ise", "variation_rate"),
+            "front_noise": _front(trials, "ise", "noise_torque"),
+        }
+    terms = ("cost", "ise", "variation_rate", "noise_torque")
+    entry["paired_vs_fixed"] = {}
+    for sampler, evals in held_evals.items():
+        entry["held_out"][sampler] = {k: v.to_dict() for k, v in evals.items()}
+        names = list(evals)
+        for k in names[1:]:
+            pairs = {t: evals[k].paired(evals[names[0]], t, seed=s.seed) for t in terms}
+            entry["paired_vs_fixed"].setdefault(k, {})[sampler] = pairs
+    return entry
 
 
 def run_study(
@@ -187,13 +277,12 @@ def run_study(
 ) -> dict[str, Any]:
     """Run the study; write ``study.json`` and the PNG figures to ``out`` when given.
 
-    Returns the JSON-ready report: settings, per set the classical CTC's held-out
-    evaluation, per family and lambda the tuning results (every trial), the Pareto fronts,
-    the held-out evaluations, paired comparisons against the fixed gains, and the verdicts.
-    ``log(msg)`` receives one line per tuning run. Ctrl-C writes the finished condition sets
-    to ``study.partial.json`` in ``out`` and re-raises.
+    Returns the JSON-ready report: settings; per condition set the classical CTC's held-out
+    evaluation, per family every tuning run (every trial), the Pareto fronts, the held-out
+    evaluations of the winners per sampler, paired comparisons against the fixed gains;
+    the verdicts. ``log(msg)`` receives one line per tuning run. Ctrl-C writes the finished
+    condition sets to ``study.partial.json`` in ``out`` and re-raises.
     """
-    from ..control.controllers import PAPER_KP, PAPER_KV
     from ..model.puma import load_puma
 
     if not isinstance(settings, StudySettings):
@@ -203,75 +292,17 @@ def run_study(
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
     robot = load_puma() if nominal is None else nominal
-    ctrl_opts = {"torque_limit": "urdf"}
     t_start = time.perf_counter()
     report: dict[str, Any] = {"settings": vars(settings).copy(), "sets": {}, "verdicts": []}
     report["settings"]["lambdas"] = list(settings.lambdas)
-    classical = FixedGains(Kp=Param(1.0, 2.0), Kv=Param(1.0, 2.0), name="classical CTC")
+    report["settings"]["samplers"] = list(settings.samplers)
     try:
         for set_name, (cond, held) in condition_sets(robot, settings).items():
             say(f"[{set_name}] {cond.n_conditions} tuning conditions, {held.n_conditions} held out")
-            base_cost = Cost({"ise": 1.0, "variation_rate": 0.0, "noise_torque": 0.0})
-            ref = evaluate(classical, robot, {"Kp": PAPER_KP, "Kv": PAPER_KV}, cond, base_cost,
-                           ctrl_opts)  # fmt: skip
-            scales = {
-                "ise": float(ref.terms["ise"].mean()),
-                "variation_rate": float(ref.terms["variation_rate"].mean()),
-            }
-            entry: dict[str, Any] = {
-                "conditions": cond.describe(),
-                "held_out_conditions": held.describe(),
-                "scales": scales,
-                "families": {},
-            }
-            middle = settings.lambdas[len(settings.lambdas) // 2]
-            held_cost = Cost({"ise": 1.0, "variation_rate": middle, "noise_torque": 0.0},
-                             scales=scales)  # fmt: skip
-            entry["classical_held_out"] = evaluate(
-                classical, robot, {"Kp": PAPER_KP, "Kv": PAPER_KV}, held, held_cost, ctrl_opts
-            ).to_dict()
-            held_evals = {}
-            for fam in _families():
-                runs: list[dict[str, Any]] = []
-                for lam in settings.lambdas:
-                    cost = Cost(
-                        {"ise": 1.0, "variation_rate": lam, "noise_torque": 0.0}, scales=scales
-                    )
-                    res = tune(
-                        fam,
-                        robot,
-                        cond,
-                        cost,
-                        n_trials=settings.n_trials,
-                        batch_size=settings.batch_size,
-                        sampler=settings.sampler,
-                        seed=settings.seed,
-                        held_out=held if lam == middle else None,
-                        controller_options=ctrl_opts,
-                        progress=progress,
-                        initial=_starts(fam),
-                    )
-                    say(f"  {fam.name:24s} lambda={lam:<6g} best {res.best_value:.4g}"
-                        f" ({time.perf_counter() - t_start:.0f} s)")  # fmt: skip
-                    runs.append({"lambda": lam, "result": res})
-                    if res.held_out is not None:
-                        held_evals[fam.name] = res.held_out
-                trials = [t for r in runs for t in r["result"].trials]
-                entry["families"][fam.name] = {
-                    "runs": [{"lambda": r["lambda"], **r["result"].to_dict()} for r in runs],
-                    "front_variation": _front(trials, "ise", "variation_rate"),
-                    "front_noise": _front(trials, "ise", "noise_torque"),
-                }
-            names = list(held_evals)
-            base = held_evals[names[0]]
-            entry["held_out"] = {k: v.to_dict() for k, v in held_evals.items()}
-            entry["paired_vs_fixed"] = {}
-            for k in names[1:]:
-                terms = ("cost", "ise", "variation_rate", "noise_torque")
-                p = {t: held_evals[k].paired(base, t, seed=settings.seed) for t in terms}
-                entry["paired_vs_fixed"][k] = p
-                report["verdicts"].append(f"[{set_name}] " + _verdict(k, p["cost"]))
+            entry = _tune_set(robot, cond, held, settings, progress, say, t_start)
             report["sets"][set_name] = entry
+            for fam, by_sampler in entry["paired_vs_fixed"].items():
+                report["verdicts"].append(f"[{set_name}] " + _verdict(fam, by_sampler))
     except KeyboardInterrupt:
         if out_dir is not None:  # the finished condition sets are kept
             from .._files import atomic_write_text
@@ -304,23 +335,18 @@ def _front(trials: list[dict[str, Any]], x: str, y: str) -> list[dict[str, float
 
 def _plain_verdict(report: dict[str, Any]) -> str:
     """Say in one paragraph whether a schedule beat tuned fixed gains on held-out conditions."""
-    wins: list[str] = []
-    ties: list[str] = []
-    losses: list[str] = []
+    groups: dict[str, list[str]] = {"better": [], "worse": [], "no consistent difference": []}
     for set_name, entry in report["sets"].items():
-        for fam, pairs in entry["paired_vs_fixed"].items():
-            p = pairs["cost"]
-            (wins if p["high"] < 0 else losses if p["low"] > 0 else ties).append(
-                f"{fam} on {set_name} ({100 * p['relative']:+.1f} %)"
-            )
-    parts = []
-    if wins:
-        parts.append("a schedule beat tuned fixed gains on held-out conditions: " + "; ".join(wins))
-    if ties:
-        parts.append("no significant difference from tuned fixed gains: " + "; ".join(ties))
-    if losses:
-        parts.append("worse than tuned fixed gains: " + "; ".join(losses))
-    return ". ".join(p[0].upper() + p[1:] for p in parts) + "."
+        for fam, by_sampler in entry["paired_vs_fixed"].items():
+            pct = ", ".join(f"{100 * p['cost']['relative']:+.1f} %" for p in by_sampler.values())
+            groups[outcome(by_sampler)].append(f"{fam} on {set_name} ({pct})")
+    words = {
+        "better": "Better than tuned fixed gains with every optimiser",
+        "worse": "Worse than tuned fixed gains with every optimiser",
+        "no consistent difference": "No difference from tuned fixed gains that holds for "
+        "every optimiser",
+    }
+    return ". ".join(f"{words[k]}: {'; '.join(v)}" for k, v in groups.items() if v) + "."
 
 
 def _json(x: Any) -> Any:

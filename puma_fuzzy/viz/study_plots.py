@@ -28,12 +28,12 @@ def plot_fronts(report: dict[str, Any], set_name: str, y: str = "variation_rate"
     key = "front_variation" if y == "variation_rate" else "front_noise"
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for i, (fam, data) in enumerate(entry["families"].items()):
-        pts = np.array([[p["ise"] / scale, p[y]] for p in data[key]])
+        pts = np.array([[p["ise"] / scale, p[y]] for p in data[key] if p[y] > 0])
         if pts.size:
             ax.step(pts[:, 0], pts[:, 1], where="post", color=f"C{i}", alpha=0.6)
             ax.plot(pts[:, 0], pts[:, 1], "o", color=f"C{i}", label=fam, ms=4)
     ax.set_xscale("log")
-    ax.set_yscale("symlog" if y == "noise_torque" else "log")
+    ax.set_yscale("log")
     ax.set_xlabel(_LABELS["ise"][0])
     ax.set_ylabel(_LABELS[y][0])
     ax.set_title(f"Pareto fronts, {set_name.replace('_', ' + ')}")
@@ -49,16 +49,17 @@ def plot_held_out(report: dict[str, Any]) -> Any:
 
     rows = []
     for set_name, entry in report["sets"].items():
-        for fam, pairs in entry["paired_vs_fixed"].items():
-            p = pairs["cost"]
-            pct = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
-            rows.append((f"{fam}\n{set_name}", *pct))
+        for fam, by_sampler in entry["paired_vs_fixed"].items():
+            for sampler, pairs in by_sampler.items():
+                p = pairs["cost"]
+                pct = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
+                rows.append((f"{fam}, {sampler}\n{set_name}", *pct))
     fig, ax = plt.subplots(figsize=(6.4, 0.6 + 0.7 * max(len(rows), 1)))
     for i, (_, m, lo, hi) in enumerate(rows):
         ax.errorbar(m, i, xerr=[[m - lo], [hi - m]], fmt="o", color="C0", capsize=4)
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=8)
-    ax.set_xlabel("held-out cost against tuned fixed gains (%), 95 % bootstrap interval")
+    ax.set_xlabel("held-out cost against fixed gains tuned by the same sampler (%), 95 % interval")
     ax.set_title("Negative: the schedule is better")
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
