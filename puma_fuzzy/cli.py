@@ -355,18 +355,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
     out = Path(args.out)
     _check_output_dir(out)
     settings = QUICK if args.quick else STANDARD
-    changes = {
-        k: v
-        for k, v in (
-            ("n_trials", args.trials),
-            ("samplers", None if args.sampler is None else (args.sampler,)),
-            ("seed", args.seed),
-        )
-        if v is not None
-    }
-    if changes.get("n_trials", 1) < 1:
+    if args.trials is not None and args.trials < 1:
         raise ConfigurationError(f"--trials must be >= 1; got {args.trials}")
-    settings = replace(settings, **changes)
+    if args.trials is not None:
+        settings = replace(settings, n_trials=args.trials)
+    if args.sampler is not None:
+        settings = replace(settings, samplers=(args.sampler,))
+    if args.seed is not None:
+        settings = replace(settings, seed=args.seed)
     report = run_study(settings, out, log=None if args.quiet else (lambda m: _say(False, m)))
     _say(args.quiet, f"wrote {out / 'study.json'} and {len(report['figures'])} figures in "
          f"{report['seconds']:.0f} s")  # fmt: skip
