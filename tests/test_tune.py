@@ -52,7 +52,8 @@ def test_same_seed_same_result_and_executor_does_not_change_it():
     b = tune(fam, ROBOT, cond, **kw)
     with ThreadPoolExecutor(2) as ex:
         c = tune(fam, ROBOT, cond, executor=ex, chunk_size=3, **kw)
-    for other in (b, c):
+        c1 = tune(fam, ROBOT, cond, executor=ex, chunk_size=1, **kw)  # lone one-row batches
+    for other in (b, c, c1):
         assert [t["value"] for t in a.trials] == [t["value"] for t in other.trials]
         for ta, tb in zip(a.trials, other.trials, strict=True):
             for k in ta["params"]:
