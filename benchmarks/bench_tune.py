@@ -27,14 +27,16 @@ itself), and the workers and dynamics method ``simulate_batch`` chose (read from
 
 Peer, in the same rounds: the naive way, one ``pf.simulate`` per candidate x condition (a
 one-row controller built per candidate, the same plant, start, sensor, noise stream, control
-rate and saturation; ``compute_metrics`` on each run) for K = 24: by default the first 6
-candidates (48 runs; ``--quick`` 2, ``--naive-candidates 24`` all), timed and extrapolated to
-24, labelled so. Its metrics are compared with the batch rows'.
+rate and saturation; ``compute_metrics`` on each run) for K = 24: by default the first 3
+candidates (24 runs; ``--quick`` 2, ``--naive-candidates 24`` all), timed and extrapolated to
+24, labelled so (the naive rate does not depend on K). Its metrics are compared with the
+batch rows'.
 
-``--profile`` prints a cProfile of one K = 192 ``fuzzy_grid`` evaluation run in this process
-(``workers=1``, so the profile sees the work) and a per-call breakdown of one step at 1536
-rows. The machine's 1-minute load average is printed with every round: on a 2-core machine
-other processes take their share from every case.
+``--rounds R`` sets the interleaved rounds (default 3, quick 1). ``--profile`` prints a
+cProfile of one K = 192 ``fuzzy_grid`` evaluation run in this process (``workers=1``, so the
+profile sees the work) and a per-call breakdown of one step at 1536 rows. The machine's
+1-minute load average is printed with every case: on a 2-core machine other processes take
+their share from every case.
 """
 
 from __future__ import annotations
@@ -321,13 +323,14 @@ def main() -> int:
     ap.add_argument("--json", help="also write the results to this file")
     ap.add_argument(
         "--naive-candidates", type=int, default=None,
-        help="candidates of K=24 run the naive way (default 6, quick 2; the rest extrapolated)",
+        help="candidates of K=24 run the naive way (default 3, quick 2; the rest extrapolated)",
     )  # fmt: skip
+    ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 3)")
     args = ap.parse_args()
     quick = args.quick
     t_final = 0.5 if quick else 2.0
-    rounds = 1 if quick else 3
-    naive_k = args.naive_candidates or (2 if quick else 6)
+    rounds = args.rounds or (1 if quick else 3)
+    naive_k = args.naive_candidates or (2 if quick else 3)
     nominal = pf.load_puma()
     n = int(nominal.nv)
     fams = _families()
