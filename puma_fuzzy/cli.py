@@ -153,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--quick", action="store_true", help="a small budget (about a minute; for tests)"
     )
-    p.add_argument("--trials", type=int, help="candidates per tuning run (default 96; quick 16)")
+    p.add_argument("--trials", type=int, help="candidates per tuning run (default 192; quick 16)")
     p.add_argument(
         "--sampler",
         choices=("tpe", "cmaes", "random"),

@@ -62,7 +62,7 @@ class StudySettings:
 
     """
 
-    n_trials: int = 96
+    n_trials: int = 192
     batch_size: int = 24
     lambdas: tuple[float, ...] = (0.03, 0.3, 3.0)
     samplers: tuple[str, ...] = ("tpe", "cmaes")
