@@ -291,3 +291,27 @@ def test_front_is_the_nondominated_feasible_set():
 def test_bad_settings_are_refused_with_the_fix(make, match):
     with pytest.raises(ConfigurationError, match=match):
         make()
+
+
+def test_stacked_scheduler_gains_by_block_and_in_a_split_batch():
+    from puma_fuzzy.control.stacked import StackedScheduler
+
+    ramp = RampScheduler(3, Kp_min=np.array([[100.0] * 3, [200.0] * 3]), Kp_max=900.0)
+    paper = pf.paper_scheduler(3)
+    s = StackedScheduler([ramp, paper], sizes=[2, 3])
+    e, ed = _random_errors(5, 6)
+    Kp, Kv = s.gains(e, ed)
+    np.testing.assert_array_equal(Kp[:2], ramp.gains(e[:2], ed[:2])[0])
+    np.testing.assert_array_equal(Kv[2:], paper.gains(e[2:], ed[2:])[1])
+    cut = s.rows(1, 4)
+    assert cut.sizes == (1, 2)
+    np.testing.assert_array_equal(cut.gains(e[1:4], ed[1:4])[0], Kp[1:4])
+    ctrl = pf.ComputedTorqueController(ROBOT, scheduler=s)
+    res = pf.simulate_batch([ROBOT] * 5, ctrl, pf.PaperTrajectory(), 0.2, 1e-3, workers=2)
+    alone = pf.simulate(ROBOT, pf.fuzzy_ctc(ROBOT), pf.PaperTrajectory(), 0.2, 1e-3)
+    np.testing.assert_allclose(res.q[:, 4], alone.q, rtol=0, atol=1e-15)
+    first = pf.simulate(ROBOT, pf.ComputedTorqueController(ROBOT, scheduler=ramp.rows(0, 1)),
+                        pf.PaperTrajectory(), 0.2, 1e-3)  # fmt: skip
+    np.testing.assert_allclose(res.q[:, 0], first.q, rtol=0, atol=1e-15)
+    with pytest.raises(ConfigurationError, match="carries parameters for 2 rows, not 3"):
+        StackedScheduler([ramp, paper], sizes=[3, 3])

@@ -30,7 +30,7 @@ import numpy as np
 from ..control.controllers import ComputedTorqueController
 from ..control.ramp_scheduler import RampScheduler
 from ..control.scheduler import FuzzyGainScheduler
-from ..control.stacked import StackedController
+from ..control.stacked import StackedScheduler
 from ..errors import ConfigurationError
 
 __all__ = ["Family", "FixedGains", "FuzzyFamily", "Param", "RampFamily"]
@@ -193,8 +193,9 @@ class FuzzyFamily(_ScheduledFamily):
     (K_max / K_min >= 1), ``Kv_min`` (1/s), ``Kv_ratio``, ``G1`` (1/rad), ``G2`` (s/rad) and
     ``peak``, the position of the SN/SP peaks of :func:`~puma_fuzzy.fuzzy.paper_fis` in
     (0, 1) (0.5 in the paper). Candidates with different peaks need different fuzzy systems:
-    they run as blocks of a :class:`~puma_fuzzy.control.stacked.StackedController`, one block
-    per distinct peak, so give ``peak`` a ``step`` (default 0.1) to keep the blocks few.
+    their gains come from the blocks of a :class:`~puma_fuzzy.control.stacked.StackedScheduler`
+    (one block per run of equal peaks; one inverse-dynamics call for all), so give ``peak`` a
+    ``step`` (default 0.1) to keep the blocks few.
     """
 
     name = "fuzzy"
@@ -210,7 +211,7 @@ class FuzzyFamily(_ScheduledFamily):
         super().__init__(name, **values)
 
     def build(self, robot: Any, params: dict[str, np.ndarray], **options: Any) -> Any:
-        """One CTC per run of rows with the same peak, each with its rows' bounds and scales."""
+        """One CTC whose gains come, per run of rows with the same peak, from its fuzzy system."""
         from ..fuzzy.presets import paper_fis
 
         n = int(robot.nv)
@@ -221,13 +222,9 @@ class FuzzyFamily(_ScheduledFamily):
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
             fis = paper_fis(peak=float(peaks[lo]))
             rows: dict[str, Any] = {k: v[lo:hi] for k, v in bounds.items()}
-            sched = FuzzyGainScheduler(fis, fis, n_joints=n, **rows)
-            parts.append(
-                ComputedTorqueController(robot, scheduler=sched, name=self.name, **options)
-            )
-        if len(parts) == 1:
-            return parts[0]
-        return StackedController(parts, np.diff(edges).tolist(), name=self.name)
+            parts.append(FuzzyGainScheduler(fis, fis, n_joints=n, **rows))
+        sched = parts[0] if len(parts) == 1 else StackedScheduler(parts, np.diff(edges).tolist())
+        return ComputedTorqueController(robot, scheduler=sched, name=self.name, **options)
 
     def group_key(self, params: dict[str, np.ndarray]) -> np.ndarray:
         """Candidates with equal keys share one fuzzy system (the tuner sorts them by it)."""
