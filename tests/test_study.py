@@ -74,6 +74,15 @@ def test_held_out_cost_of_the_fixed_winner_recomputed_with_simulate(study):
         rate = np.abs(np.diff(sim.tau, axis=0)).sum() / held.t_final
         cost = ise / scales["ise"] + lam * rate / scales["variation_rate"]
         assert run["held_out"]["cost"][j] == pytest.approx(cost, rel=1e-9)
+        # the untuned paper fuzzy CTC of the report is pf.fuzzy_ctc
+        paper = pf.simulate(robot, pf.fuzzy_ctc(robot, torque_limit="urdf"), held.trajectory,
+                            held.t_final, held.dt, q0=held.q0[j], control="zoh",
+                            control_dt=QUICK.control_dt)  # fmt: skip
+        e = paper.q_d - paper.q
+        ise = np.trapezoid(e**2, paper.t, axis=0).sum()
+        rate = np.abs(np.diff(paper.tau, axis=0)).sum() / held.t_final
+        cost = ise / scales["ise"] + lam * rate / scales["variation_rate"]
+        assert entry["paper_fuzzy_held_out"]["cost"][j] == pytest.approx(cost, rel=1e-9)
 
 
 def test_paired_numbers_and_verdicts_follow_from_the_held_out_costs(study):

@@ -42,7 +42,7 @@ from .cost import Cost
 from .families import FixedGains, FuzzyFamily, Param, RampFamily
 from .tune import evaluate, tune
 
-__all__ = ["QUICK", "STANDARD", "StudySettings", "run_study"]
+__all__ = ["QUICK", "STANDARD", "StudySettings", "condition_sets", "outcome", "run_study"]
 
 
 @dataclass(frozen=True)
@@ -219,7 +219,11 @@ def _tune_set(
         "middle_lambda": middle,
         "classical_held_out": evaluate(
             classical, robot, paper, held, cost(middle), ctrl_opts
-        ).to_dict(),  # fmt: skip
+        ).to_dict(),
+        # the paper's fuzzy CTC as published (untuned), on the same held-out runs
+        "paper_fuzzy_held_out": evaluate(
+            FuzzyFamily(), robot, _starts(FuzzyFamily())[1], held, cost(middle), ctrl_opts
+        ).to_dict(),
         "families": {},
         "held_out": {},
     }
