@@ -1,6 +1,6 @@
 """Benchmark of monte_carlo on dask.distributed (a LocalCluster on 127.0.0.1).
 
-Run: ``python benchmarks/bench_distributed.py [--quick]`` (about 3 minutes on 2 cores;
+Run: ``python benchmarks/bench_distributed.py [--quick]`` (about 5 minutes on 2 idle cores;
 ``--quick`` runs 500 plants x 2 s instead of 2,000 x 5 s). Measured, one after the other:
 
 1. Fixed work: N plants x T s (fuzzy CTC, Euler 1 kHz, metrics only) without an executor
@@ -9,8 +9,9 @@ Run: ``python benchmarks/bench_distributed.py [--quick]`` (about 3 minutes on 2 
    bit against the run without one.
 2. Per-task overhead of dask: the median wall time per trivial task of a 200-task
    ``run_tasks`` on 2 workers, and the median round trip of one task (submit -> result).
-3. Break-even chunk size: 128 plants x 1 s on 2 workers with chunks of 1 to 64 plants,
-   against the same run in this process with ``workers=1``.
+3. Break-even chunk size: 256 plants x 2 s on 2 workers with chunks of 2 to 128 plants,
+   against the same run in this process with ``workers=1``. A chunk pays the per-step
+   overhead of the loop whatever its size, so small chunks lose more than the task costs.
 4. Cold worker: a fresh interpreter running one tiny study with an empty
    ``NUMBA_CACHE_DIR`` (every kernel compiled), then again with that cache filled.
 """
@@ -119,31 +120,56 @@ def warm(client, nominal):
     )
 
 
+def cpu_here():
+    """CPU seconds of this process and its waited-for children (forked batch workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def cpu_workers(client):
+    """CPU seconds used so far by every worker process of ``client``'s cluster."""
+    return sum(client.run(time.process_time).values())
+
+
 def fixed_work(nominal, n, t_final, chunk):
+    """Wall time and on-CPU rate (same count / CPU seconds of the processes that ran it)."""
     steps = n * round(t_final / DT)
     print(f"\n1. fixed work: {n} plants x {t_final} s = {steps:.3g} plant-steps, chunks of {chunk}")
     print(f"   {load()}")
+
+    def line(label, wall, cpu, ref_wall, ok):
+        ratio = "" if ref_wall is None else f"  x{ref_wall / wall:.2f} vs workers=1"
+        check = "" if ok is None else f"  bitwise {ok}"
+        print(
+            f"   {label:30s}: {wall:7.2f} s  {steps / wall:11,.0f} plant-steps/s wall,"
+            f" {steps / cpu:11,.0f} on-CPU{ratio}{check}"
+        )
+
+    c0 = cpu_here()
     t1, ref = timed(lambda: study(nominal, n, t_final, workers=1))
-    print(f"   no executor, workers=1       : {t1:7.2f} s  {steps / t1:11,.0f} plant-steps/s")
+    line("no executor, workers=1", t1, cpu_here() - c0, None, None)
+    c0 = cpu_here()
     tf, out = timed(lambda: study(nominal, n, t_final))
-    print(
-        f"   no executor, forked (default): {tf:7.2f} s  {steps / tf:11,.0f} plant-steps/s"
-        f"  x{t1 / tf:.2f}  bitwise {same(ref, out)}"
+    line(
+        f"no executor, default ({out.batch.meta['workers']} forked)",
+        tf,
+        cpu_here() - c0,
+        t1,
+        same(ref, out),
     )
     for w in (1, 2):
         c, client = cluster(w)
         try:
             warm(client, nominal)
+            c0 = cpu_workers(client)
             td, out = timed(
                 lambda client=client: study(nominal, n, t_final, executor=client, chunk_size=chunk)
             )
+            cpu = cpu_workers(client) - c0
         finally:
             client.close()
             c.close()
-        print(
-            f"   LocalCluster, {w} worker(s)    : {td:7.2f} s  {steps / td:11,.0f} plant-steps/s"
-            f"  x{t1 / td:.2f}  bitwise {same(ref, out)}"
-        )
+        line(f"LocalCluster, {w} worker(s)", td, cpu, t1, same(ref, out))
 
 
 def overhead(client):
@@ -171,13 +197,13 @@ def overhead(client):
 
 
 def break_even(client, nominal):
-    n, t_final = 128, 1.0
+    n, t_final = 256, 2.0
     t1, ref = timed(lambda: study(nominal, n, t_final, workers=1))
     print(
         f"\n3. break-even: {n} plants x {t_final} s; in this process (workers=1) {t1:.2f} s,"
         f" {1e3 * t1 / n:.1f} ms of work per plant"
     )
-    for cs in (1, 2, 4, 8, 16, 32, 64):
+    for cs in (2, 8, 16, 32, 64, 128):
         td, out = timed(lambda cs=cs: study(nominal, n, t_final, executor=client, chunk_size=cs))
         print(
             f"   chunk {cs:3d} ({t1 * cs / n:6.3f} s of work): {td:6.2f} s  x{t1 / td:.2f}"
