@@ -54,12 +54,12 @@ def plot_held_out(report: dict[str, Any]) -> Any:
                 p = pairs["cost"]
                 pct = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
                 rows.append((f"{fam}, {sampler}\n{set_name}", *pct))
-    fig, ax = plt.subplots(figsize=(6.4, 0.6 + 0.7 * max(len(rows), 1)))
+    fig, ax = plt.subplots(figsize=(7.2, 0.8 + 0.6 * max(len(rows), 1)))
     for i, (_, m, lo, hi) in enumerate(rows):
         ax.errorbar(m, i, xerr=[[m - lo], [hi - m]], fmt="o", color="C0", capsize=4)
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=8)
-    ax.set_xlabel("held-out cost against fixed gains tuned by the same sampler (%), 95 % interval")
+    ax.set_xlabel("held-out cost vs fixed gains of the same sampler (%), 95 % interval")
     ax.set_title("Negative: the schedule is better")
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
