@@ -31,6 +31,10 @@ class ModelError(PumaFuzzyError, ValueError):
         super().__init__(message)
         self.element = element
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (an error raised in a worker process arrives whole)."""
+        return (type(self), (str(self), self.element))
+
 
 class FuzzyError(PumaFuzzyError, ValueError):
     """A fuzzy system, set, rule base or gain schedule is ill-defined."""
@@ -55,6 +59,10 @@ class DivergenceError(PumaFuzzyError, RuntimeError):
         self.time = time
         self.joint = joint
         self.result = result
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (an error raised in a worker process arrives whole)."""
+        return (type(self), (str(self), self.time, self.joint, self.result))
 
 
 class ViewerError(PumaFuzzyError, RuntimeError):

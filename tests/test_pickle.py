@@ -216,3 +216,18 @@ def test_plant_uncertainty_round_trip_draws_the_same_table():
     b = u2.sample(30, 9, n_bodies=3, n_joints=3)
     for k, v in a.as_dict().items():
         np.testing.assert_array_equal(b.as_dict()[k], v)
+
+
+def test_errors_with_attributes_pickle_whole():
+    from puma_fuzzy.errors import DivergenceError, ModelError
+
+    d = pickle.loads(pickle.dumps(DivergenceError("diverged at t=1.5 s", 1.5, 2, result=[1, 2])))
+    assert (type(d), str(d), d.time, d.joint, d.result) == (
+        DivergenceError,
+        "diverged at t=1.5 s",
+        1.5,
+        2,
+        [1, 2],
+    )
+    m = pickle.loads(pickle.dumps(ModelError("link1 has no mass", "link1")))
+    assert (type(m), str(m), m.element) == (ModelError, "link1 has no mass", "link1")
