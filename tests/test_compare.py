@@ -142,12 +142,17 @@ def test_compare_on_an_executor_gives_the_same_numbers(puma):
     here = compare([sc], ["ctc", "fuzzy"], model=puma, progress_bar=False)
     with ThreadPoolExecutor(max_workers=2) as ex:
         there = compare([sc], ["ctc", "fuzzy"], model=puma, progress_bar=False, executor=ex)
+        chunked = compare([sc], ["ctc", "fuzzy", "pd_g"], model=puma, progress_bar=False,
+                          executor=ex, chunk_size=2, equal_peak=False)  # fmt: skip
     assert [(r.scenario, r.controller) for r in there.rows] == [
         (r.scenario, r.controller) for r in here.rows
     ]
     for key, res in here.results.items():
         np.testing.assert_array_equal(there.results[key].tau, res.tau)
         np.testing.assert_array_equal(there.results[key].q, res.q)
+        if key[1] != "ctc_equal_peak":
+            np.testing.assert_array_equal(chunked.results[key].q, res.q)
+    assert [r.controller for r in chunked.rows] == ["ctc", "fuzzy", "pd_g"]
     np.testing.assert_array_equal(there.equal_peak["paper"].scale, here.equal_peak["paper"].scale)
     assert there.verdicts() == here.verdicts()
 

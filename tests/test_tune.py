@@ -268,6 +268,7 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: Param(0.0, 1.0, log=True), "log-scale Param needs low > 0"),
         (lambda: FixedGains(Kp="a lot"), "must be a Param"),
         (lambda: RampFamily(peak=Param(0.1, 0.9)), "has no parameter"),
+        (lambda: FuzzyFamily(peak=Param(0.1, 0.9, per_joint=True)), "one value for all joints"),
         (
             lambda: tune(FixedGains(Kp=300.0, Kv=35.0), ROBOT, _exact_step(np.zeros(3))),
             "nothing to tune",

@@ -610,6 +610,7 @@ def compare(
     progress: Callable[[str], None] | None = None,
     progress_bar: bool | None = None,
     executor: Any = None,
+    chunk_size: int | None = None,
 ) -> Comparison:
     """Run every controller on every scenario; add the equal-peak-torque CTC baseline.
 
@@ -629,6 +630,7 @@ def compare(
             (``concurrent.futures``, a dask ``Client``): the controller runs of all
             scenarios are submitted at once, then the equal-peak searches, one task per
             scenario (their runs depend on each other). The numbers do not depend on it.
+        chunk_size: controller runs per executor task (default 1: one task per run).
 
     Raises:
         ConfigurationError: empty, duplicated or unknown scenario or controller names.
@@ -636,7 +638,7 @@ def compare(
             of the runs finished so far and ``planned`` the number of runs planned.
 
     """
-    from .executors import TasksInterrupted, run_tasks
+    from .executors import TasksInterrupted, chunk_bounds, run_tasks
 
     names = _names(
         "scenarios", scenarios, (str, Scenario), ["paper"], "the names `puma-fuzzy scenarios` lists"
@@ -704,13 +706,17 @@ def compare(
         else:
             pairs = [(sc, key) for sc in scs for key in controllers]
             step(f"{len(pairs)} controller runs on the executor")
-            tasks = [(key, model, sc, scheduler, plants[sc.name], True) for sc, key in pairs]
+            runs = [(key, model, sc, scheduler, plants[sc.name], True) for sc, key in pairs]
+            bounds = chunk_bounds(len(runs), 1 if chunk_size is None else chunk_size)
+            tasks = [(runs[lo:hi],) for lo, hi in bounds]
             try:
-                out = run_tasks(_run_controller, tasks, executor=executor, progress=False)
+                done = run_tasks(_run_controllers, tasks, executor=executor, progress=False)
             except TasksInterrupted as exc:
-                for i, res in exc.done.items():
-                    results[(pairs[i][0].name, pairs[i][1])] = res
+                for c, chunk in exc.done.items():
+                    for i, res in enumerate(chunk, start=bounds[c][0]):
+                        results[(pairs[i][0].name, pairs[i][1])] = res
                 raise
+            out = [res for chunk in done for res in chunk]
             for (sc, key), res in zip(pairs, out, strict=True):
                 results[(sc.name, key)] = res
             tick(len(pairs))
@@ -735,6 +741,11 @@ def compare(
         if bar is not None:
             bar.close()
     return _assemble(scs, controllers, results, fits)
+
+
+def _run_controllers(runs: list[tuple[Any, ...]]) -> list[SimulationResult]:
+    """Executor task: several controller runs (module level, so it pickles)."""
+    return [_run_controller(*args) for args in runs]
 
 
 def _run_controller(

@@ -208,6 +208,12 @@ class FuzzyFamily(_ScheduledFamily):
                 f"FuzzyFamily has no parameter {sorted(unknown)}; its parameters are "
                 f"{[*_SCHEDULE_DEFAULTS, 'peak']}"
             )
+        peak = values["peak"]
+        if (isinstance(peak, Param) and peak.per_joint) or np.ndim(peak) > 0:
+            raise ConfigurationError(
+                "the fuzzy family's peak is one value for all joints (one fuzzy system feeds "
+                "every joint); give peak=Param(low, high, step=...) without per_joint, or a number"
+            )
         super().__init__(name, **values)
 
     def build(self, robot: Any, params: dict[str, np.ndarray], **options: Any) -> Any:
