@@ -637,3 +637,23 @@ def test_metadata_says_how_the_workers_ran_the_dynamics(puma, plants):
     two = simulate_batch(plants, classical_ctc(puma), "paper", 0.05, 1e-3, workers=2, **kw)
     assert one.meta["method"] == two.meta["method"] != "single"
     assert two.meta["workers"] == 2
+
+
+def test_repeated_plants_share_their_stacked_models_bitwise():
+    import pickle
+
+    from puma_fuzzy.model.batch_dynamics import BatchDynamics
+
+    nominal = pf.load_puma()
+    u = pf.PlantUncertainty(mass_scale=pf.Uniform(0.8, 1.2))
+    base = u.plants(nominal, u.sample(8, 0, n_bodies=nominal.model.njoints - 1, n_joints=3))
+    repeated = [p.model for p in base * 12]  # a tuner's K = 12 candidates x 8 conditions
+    copies = [pickle.loads(pickle.dumps(m)) for m in repeated]  # same numbers, new objects
+    rng = np.random.default_rng(3)
+    q, v, tau = (rng.normal(size=(96, 3)) for _ in range(3))
+    for method in ("serial", "openmp"):
+        shared = BatchDynamics(repeated, method=method, threads=2)
+        alone = BatchDynamics(copies, method=method, threads=2)
+        assert len({id(g) for g in shared._groups}) < len({id(g) for g in alone._groups})
+        np.testing.assert_array_equal(shared.aba(q, v, tau), alone.aba(q, v, tau))
+        np.testing.assert_array_equal(shared.rnea(q, v, tau), alone.rnea(q, v, tau))

@@ -186,7 +186,11 @@ class BatchDynamics:
                 f"batch dynamics support arms with nq == nv; got nq={ref.nq}, nv={ref.nv}"
             )
         sig = _signature(ref)
+        seen: set[int] = set()  # a model repeated in the batch is checked once
         for i, m in enumerate(models):
+            if id(m) in seen:
+                continue
+            seen.add(id(m))
             if _signature(m) != sig:
                 raise ModelError(
                     f"plant {i} has a different structure from plant 0 (joints, parents or "
@@ -194,7 +198,8 @@ class BatchDynamics:
                 )
         self.B = len(models)
         self.n = ref.nv
-        shared = all(_same_parameters(ref, m) for m in models)
+        unique = list({id(m): m for m in models}.values())
+        shared = all(_same_parameters(ref, m) for m in unique)
         if method == "auto":
             method = "shared" if shared else ("openmp" if self.threads > 1 else "serial")
         if method == "shared" and not shared:
@@ -233,8 +238,18 @@ class BatchDynamics:
         self.group_size = k
         self._Bp = G * k
         padded = models + [models[-1]] * (self._Bp - B)
-        self._groups = [stack_models(padded[g * k : (g + 1) * k]) for g in range(G)]
-        self._datas = [m.createData() for m in self._groups]
+        # groups of the same models (a tuner's candidates x conditions repeat their plants)
+        # share one stacked model and its workspace: built once, used one after the other
+        built: dict[tuple[int, ...], tuple[pin.Model, pin.Data]] = {}
+        self._groups, self._datas = [], []
+        for g in range(G):
+            members = padded[g * k : (g + 1) * k]
+            key = tuple(id(m) for m in members)
+            if key not in built:
+                stacked = stack_models(members)
+                built[key] = (stacked, stacked.createData())
+            self._groups.append(built[key][0])
+            self._datas.append(built[key][1])
         self._n_tuples = n_tuples
         if self.method == "openmp":
             self._pools = []
