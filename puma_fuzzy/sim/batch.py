@@ -36,7 +36,9 @@ __all__ = ["CONTROL_MODES", "DEFAULT_MAX_LOG_BYTES", "INTEGRATORS", "simulate_ba
 INTEGRATORS = ("euler", "rk4")
 CONTROL_MODES = ("continuous", "zoh")
 DEFAULT_MAX_LOG_BYTES = 1.0e9  # bytes: log budget before a run is refused (well inside 2 GB)
-_COST_PER_PLANT_STEP = 1.5e-6  # s, measured order of a controller + plant step per plant
+# s per plant-step in one process, measured for batches of 64-1536 rows (fuzzy CTC, ZOH,
+# saturation): 2.6-3.8 us; two workers pay off from about 0.6 s of such work
+_COST_PER_PLANT_STEP = 3e-6
 _COST_PER_STEP = 12e-6  # s, the same for one plant (Python call overhead dominates)
 _PROGRESS_SECONDS = 2.0  # show a progress bar when a run is expected to take longer
 
