@@ -19,6 +19,7 @@ from puma_fuzzy.studies.tune import evaluate, evaluate_candidates, tune
 pytest.importorskip("optuna")
 
 ROBOT = pf.load_puma()
+UR5 = pf.load_robot("ur5")
 HOLD = pf.CallableTrajectory(lambda t: (np.zeros(3), np.zeros(3), np.zeros(3)), n_joints=3)
 
 
@@ -280,6 +281,8 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: tune(FixedGains(), ROBOT, "paper"), "conditions must be Conditions"),
         (lambda: tune(FixedGains(), ROBOT, _exact_step(np.zeros(3)), n_trials=0), "n_trials"),
         (lambda: Conditions.make(ROBOT, errors=np.zeros((2, 4))), "errors must be"),
+        (lambda: Conditions.make(UR5), "default reference is the paper's 3-joint"),
+        (lambda: Conditions.make(UR5, trajectory=pf.PaperTrajectory()), "has 3 joints but"),
         (lambda: Conditions.make(ROBOT, q0=np.zeros(3)), "set by the tuner"),
         (
             lambda: evaluate(
@@ -316,3 +319,13 @@ def test_stacked_scheduler_gains_by_block_and_in_a_split_batch():
     np.testing.assert_allclose(res.q[:, 0], first.q, rtol=0, atol=1e-15)
     with pytest.raises(ConfigurationError, match="carries parameters for 2 rows, not 3"):
         StackedScheduler([ramp, paper], sizes=[3, 3])
+
+
+def test_tune_runs_on_another_robot():
+    n = UR5.nv
+    ref = pf.QuinticTrajectory(np.zeros(n), np.full(n, 0.2), 0.2)
+    cond = Conditions.make(UR5, trajectory=ref, t_final=0.2, dt=1e-3)
+    res = tune(FixedGains(), UR5, cond, n_trials=4, batch_size=4, sampler="random", seed=0)
+    assert res.best_params["Kp"].shape == (n,) and len(res.trials) == 4
+    again = evaluate(FixedGains(), UR5, res.best_params, cond, Cost())
+    assert again.cost.mean() == pytest.approx(res.best_value, rel=1e-12)

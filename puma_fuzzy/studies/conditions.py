@@ -95,7 +95,18 @@ class Conditions:
         ):
             raise ConfigurationError(f"n_plants must be an integer >= 1; got {n_plants!r}")
         n = int(nominal.nv)
+        if trajectory is None and n != 3:
+            raise ConfigurationError(
+                f"the default reference is the paper's 3-joint trajectory but this arm has {n} "
+                f"joints; give trajectory=, e.g. pf.QuinticTrajectory(q_start, q_end, duration) "
+                f"with {n} joints"
+            )
         traj = as_trajectory(PaperTrajectory() if trajectory is None else trajectory, n)
+        m = getattr(traj, "n_joints", n)
+        if int(m) != n:
+            raise ConfigurationError(
+                f"trajectory has {m} joints but the arm has {n}; give a reference of {n} joints"
+            )
         if errors is None:
             e = np.deg2rad(PAPER_ERROR_DEG) if n == 3 else np.full(n, np.deg2rad(3.0))
             errors = np.stack([e, -e])
