@@ -119,6 +119,12 @@ def test_term_values_agree_with_the_logged_signals():
     assert (t0["variation_rate"] == 1.0).all() and (t0["ise"] == 2.0).all()
 
 
+def _study_settings(**kw):
+    from puma_fuzzy.studies.study import StudySettings
+
+    return StudySettings(**kw)
+
+
 def _random_errors(B, seed=0):
     rng = np.random.default_rng(seed)
     return rng.normal(0, 0.1, (B, 3)), rng.normal(0, 1.0, (B, 3))
@@ -235,6 +241,8 @@ def test_paired_comparison_is_the_mean_difference_with_an_interval():
     assert p["relative"] == pytest.approx(d.mean() / lo.cost.mean())
     same = lo.paired(lo)
     assert same["mean"] == same["low"] == same["high"] == 0.0
+    with pytest.raises(ConfigurationError, match="term must be 'cost' or one of"):
+        lo.paired(hi, "isee")
 
 
 def test_front_is_the_nondominated_feasible_set():
@@ -242,6 +250,8 @@ def test_front_is_the_nondominated_feasible_set():
     fam = FixedGains(Kp=Param(50.0, 3000.0, log=True), Kv=Param(5.0, 100.0, log=True))
     res = tune(fam, ROBOT, cond, Cost({"ise": 1.0, "variation_rate": 1e-3}), n_trials=16,
                batch_size=16, sampler="random", seed=0)  # fmt: skip
+    with pytest.raises(ConfigurationError, match="front terms must be among"):
+        res.front("ise", "smoothness")
     front = res.front("ise", "variation_rate")
     pts = [(t["terms"]["ise"], t["terms"]["variation_rate"]) for t in res.trials if t["feasible"]]
     for t in front:
@@ -282,6 +292,9 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: tune(FixedGains(), ROBOT, _exact_step(np.zeros(3)), n_trials=0), "n_trials"),
         (lambda: Conditions.make(ROBOT, errors=np.zeros((2, 4))), "errors must be"),
         (lambda: Conditions.make(UR5), "default reference is the paper's 3-joint"),
+        (lambda: _study_settings(lambdas=()), "lambdas must be"),
+        (lambda: _study_settings(samplers=("grid",)), "samplers must be"),
+        (lambda: _study_settings(n_trials=0), "n_trials must be"),
         (lambda: Conditions.make(UR5, trajectory=pf.PaperTrajectory()), "has 3 joints but"),
         (lambda: Conditions.make(ROBOT, q0=np.zeros(3)), "set by the tuner"),
         (

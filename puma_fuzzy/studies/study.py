@@ -78,6 +78,28 @@ class StudySettings:
     std_q: float = 2e-5
     delay: int = 1
 
+    def __post_init__(self) -> None:
+        from .tune import SAMPLERS
+
+        for name in ("n_trials", "batch_size", "n_plants", "held_out_plants"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigurationError(f"{name} must be an integer >= 1; got {v!r}")
+        for name in ("t_final", "held_out_t_final", "dt", "control_dt", "velocity_cutoff"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
+                raise ConfigurationError(f"{name} must be a number > 0; got {v!r}")
+        if not self.lambdas or not all(
+            isinstance(x, (int, float)) and x >= 0 for x in self.lambdas
+        ):
+            raise ConfigurationError(
+                f"lambdas must be one or more weights >= 0; got {self.lambdas!r}"
+            )
+        if not self.samplers or any(x not in SAMPLERS for x in self.samplers):
+            raise ConfigurationError(
+                f"samplers must be one or more of {SAMPLERS}; got {self.samplers!r}"
+            )
+
 
 STANDARD = StudySettings()
 QUICK = StudySettings(

@@ -178,6 +178,10 @@ class Evaluation:
         Returns ``mean``, ``low``, ``high``, ``base`` (the mean of ``other``), ``relative``
         (mean / base) and ``n`` (conditions).
         """
+        if term != "cost" and term not in self.terms:
+            raise ConfigurationError(
+                f"term must be 'cost' or one of {sorted(self.terms)}; got {term!r}"
+            )
         a = self.cost if term == "cost" else self.terms[term]
         b = other.cost if term == "cost" else other.terms[term]
         if a.shape != b.shape:
@@ -280,6 +284,11 @@ class TuningResult:
 
     def front(self, x: str = "ise", y: str = "variation_rate") -> list[dict[str, Any]]:
         """Feasible trials not dominated in (x, y) (both minimised), sorted by x."""
+        from .cost import TERMS
+
+        for name in (x, y):
+            if name not in TERMS:
+                raise ConfigurationError(f"front terms must be among {list(TERMS)}; got {name!r}")
         pts = [t for t in self.trials if t["feasible"]]
         pts.sort(key=lambda t: (t["terms"][x], t["terms"][y]))
         out, best_y = [], math.inf
