@@ -45,10 +45,11 @@ def test_tune_finds_the_closed_form_ise_optimum():
     np.testing.assert_array_equal(res.best_params["Kp"], Kp)  # the fixed part
 
 
-def test_same_seed_same_result_and_executor_does_not_change_it():
+@pytest.mark.parametrize("sampler", ["tpe", "cmaes"])
+def test_same_seed_same_result_and_executor_does_not_change_it(sampler):
     cond = _exact_step(np.deg2rad([3.0, -3.0, 3.0]), t_final=0.3, dt=2e-3)
     fam = FixedGains(Kv=Param(5.0, 80.0, log=True), Kp=Param(50.0, 2000.0, log=True))
-    kw = dict(n_trials=16, batch_size=8, sampler="tpe", seed=3)
+    kw = dict(n_trials=16, batch_size=8, sampler=sampler, seed=3)
     a = tune(fam, ROBOT, cond, **kw)
     b = tune(fam, ROBOT, cond, **kw)
     with ThreadPoolExecutor(2) as ex:
