@@ -112,6 +112,30 @@ def positive_time(name: str, value: Any) -> float:
     return x
 
 
+def whole_number(name: str, value: Any, lo: int, fix: str = "") -> int:
+    """Return ``value`` as an int >= lo; bools, fractions and text raise ConfigurationError."""
+    tail = f": {fix}" if fix else ""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigurationError(f"{name} must be an integer >= {lo}; got {value!r}{tail}")
+    if value < lo:
+        raise ConfigurationError(f"{name} must be >= {lo}; got {value!r}{tail}")
+    return int(value)
+
+
+def positive_number(name: str, value: Any, what: str = "a finite number", fix: str = "") -> float:
+    """Return ``value`` as a finite float > 0, or raise ConfigurationError naming it.
+
+    The message reads ``{name} must be {what} > 0{fix}; got {value!r}``; bools and text raise.
+    """
+    try:
+        x = math.nan if isinstance(value, (bool, str)) else float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise ConfigurationError(f"{name} must be {what} > 0{fix}; got {value!r}")
+    return x
+
+
 def whole_steps(name: str, span: float, dt: float, what: str) -> int:
     """Return span / dt as an int >= 1, or raise ConfigurationError if it is not whole."""
     n = int(round(span / dt))

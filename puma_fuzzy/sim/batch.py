@@ -18,7 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import finite_array, positive_time, state_array, whole_steps
+from .._validation import (
+    finite_array,
+    positive_number,
+    positive_time,
+    state_array,
+    whole_number,
+    whole_steps,
+)
 from ..contracts import Controller, check_rows
 from ..errors import ConfigurationError, DivergenceError, InputError
 from ..model.batch_dynamics import default_threads
@@ -129,21 +136,7 @@ def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
 
 
 def _limit(value: Any) -> float:
-    try:
-        lim = float(value)
-    except (TypeError, ValueError):
-        lim = math.nan
-    if isinstance(value, bool) or not (math.isfinite(lim) and lim > 0):
-        raise ConfigurationError(
-            f"divergence_limit must be a finite number > 0 (rad and rad/s); got {value!r}"
-        )
-    return lim
-
-
-def _whole(name: str, value: Any, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ConfigurationError(f"{name} must be an integer >= {lo}; got {value!r}")
-    return int(value)
+    return positive_number("divergence_limit", value, "a finite number", " (rad and rad/s)")
 
 
 def _sensor_and_noise(
@@ -314,7 +307,7 @@ def simulate_batch(
     on_divergence = _choice("on_divergence", on_divergence, ("raise", "flag"))
     on_interrupt = _choice("on_interrupt", on_interrupt, ("raise", "return"))
     lim = _limit(divergence_limit)
-    log_every = _whole("log_every", log_every, 0)
+    log_every = whole_number("log_every", log_every, 0)
     signals = tuple(signals)
     unknown = [s for s in signals if s not in SIGNALS]
     if unknown:
@@ -350,7 +343,7 @@ def simulate_batch(
         controller = controller.with_rows(**row_params)
     check_rows("the controller", controller, B)
     options = dict(group_size=int(group_size), method=method)
-    threads = 1 if threads is None else _whole("threads", threads, 1)
+    threads = 1 if threads is None else whole_number("threads", threads, 1)
     if isinstance(controller_model, str):
         if controller_model == "shared":
             ctrl_model = RobotDynamics.shared(controller.robot, threads=threads, **options)
@@ -416,7 +409,7 @@ def simulate_batch(
     work = N * B * (4 if rk4 and control == "continuous" else 1)
     if workers is None:
         workers = default_threads() if (B >= 64 and work * _COST_PER_PLANT_STEP > 1.0) else 1
-    workers = _whole("workers", workers, 1)
+    workers = whole_number("workers", workers, 1)
     if workers > 1 and not can_fork():
         if not hasattr(__import__("os"), "fork"):
             raise ConfigurationError("workers > 1 needs os.fork (Linux/macOS); pass workers=1")

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .._validation import positive_number
 from ..errors import ConfigurationError
 from .disturbances import MeasurementNoise
 
@@ -99,15 +100,9 @@ class Sensor:
             )
         fc = self.velocity_cutoff
         if fc is not None:
-            try:
-                f = float(fc)
-            except (TypeError, ValueError):
-                f = math.nan
-            if isinstance(fc, bool) or not (math.isfinite(f) and f > 0):
-                raise ConfigurationError(
-                    f"velocity_cutoff must be a finite cutoff frequency > 0 in Hz, or None for "
-                    f"no filter; got {fc!r}"
-                )
+            f = positive_number(
+                "velocity_cutoff", fc, "a finite cutoff frequency", " in Hz, or None for no filter"
+            )
             object.__setattr__(self, "velocity_cutoff", f)
         if self.noise is not None:
             if not isinstance(self.noise, MeasurementNoise):

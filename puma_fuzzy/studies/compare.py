@@ -32,7 +32,7 @@ import numpy as np
 
 from .._files import atomic_write, atomic_write_text
 from .._progress import progress_bar as _progress_bar
-from .._validation import finite_array
+from .._validation import finite_array, positive_number
 from ..control.controllers import (
     PAPER_KP,
     PAPER_KV,
@@ -484,11 +484,11 @@ def equal_peak_gains(
             ``target_peak`` not a 1-D array of positive finite torques, one per joint.
 
     """
-    lo, hi = _positive_number("lo", lo), _positive_number("hi", hi)
+    lo, hi = positive_number("lo", lo, "finite and"), positive_number("hi", hi, "finite and")
     if not lo < hi:
         raise ConfigurationError(f"need lo < hi for the gain-scale search; got lo={lo}, hi={hi}")
     iterations = _count("iterations", iterations, 0, _MAX_BISECTIONS)
-    rtol = _positive_number("rtol", rtol)
+    rtol = positive_number("rtol", rtol, "finite and")
     if rtol > 0.1:
         raise ConfigurationError(f"rtol must be in (0, 0.1] (relative peak error); got {rtol}")
     target = finite_array("target_peak", target_peak)
@@ -806,15 +806,6 @@ def _no_duplicates(what: str, names: list[str]) -> None:
             f"{what} lists {sorted(seen)} more than once; each run is keyed by its name, "
             f"give each once"
         )
-
-
-def _positive_number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigurationError(f"{name} must be a real number > 0; got {value!r}")
-    x = float(value)
-    if not (math.isfinite(x) and x > 0):
-        raise ConfigurationError(f"{name} must be finite and > 0; got {value!r}")
-    return x
 
 
 def _count(name: str, value: Any, lo: int, hi: int) -> int:

@@ -12,13 +12,13 @@ candidate (common random numbers), so differences between candidates are paired.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from .._validation import positive_time, whole_number
 from ..errors import ConfigurationError
 from ..sim.trajectory import PaperTrajectory, as_trajectory
 
@@ -88,12 +88,9 @@ class Conditions:
             ConfigurationError: bad counts, shapes or settings.
 
         """
-        if (
-            isinstance(n_plants, bool)
-            or not isinstance(n_plants, (int, np.integer))
-            or n_plants < 1
-        ):
-            raise ConfigurationError(f"n_plants must be an integer >= 1; got {n_plants!r}")
+        n_plants = whole_number("n_plants", n_plants, 1)
+        t_final = positive_time("t_final", t_final)
+        dt = positive_time("dt", dt)
         n = int(nominal.nv)
         if trajectory is None and n != 3:
             raise ConfigurationError(
@@ -124,10 +121,6 @@ class Conditions:
             plants = uncertainty.plants(nominal, table)
         qd0 = np.asarray(traj(np.array([0.0]))[0])[0]
         rows = [(p, qd0 - e) for p in plants for e in E]
-        for key in ("t_final", "dt"):
-            value = {"t_final": t_final, "dt": dt}[key]
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ConfigurationError(f"{key} must be a number of seconds > 0; got {value!r}")
         for key in ("q0", "v0", "controller_model", "log_every", "workers", "on_divergence"):
             if key in loop:
                 raise ConfigurationError(

@@ -15,9 +15,8 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-import numpy as np
-
 from .._progress import progress_bar
+from .._validation import whole_number
 from ..errors import ConfigurationError
 
 __all__ = ["TasksInterrupted", "chunk_bounds", "run_tasks"]
@@ -59,10 +58,10 @@ def chunk_bounds(n_items: int, chunk_size: int | None) -> list[tuple[int, int]]:
         ConfigurationError: ``n_items`` or ``chunk_size`` is not a whole number in range.
 
     """
-    n_items = _whole("n_items", n_items, 0, "give the number of items, 0 or more")
+    n_items = whole_number("n_items", n_items, 0, "give the number of items, 0 or more")
     if chunk_size is None:
         return [(0, n_items)] if n_items else []
-    chunk_size = _whole(
+    chunk_size = whole_number(
         "chunk_size", chunk_size, 1, "give a whole number of items per task >= 1, or None"
     )
     return [(lo, min(lo + chunk_size, n_items)) for lo in range(0, n_items, chunk_size)]
@@ -218,12 +217,3 @@ def _note(exc: BaseException, i: int, n: int, desc: str) -> None:
     add_note = getattr(exc, "add_note", None)
     if add_note is not None:
         add_note(f"raised by task {i} of {n} ({desc})")
-
-
-def _whole(name: str, value: Any, lo: int, fix: str) -> int:
-    """Return ``value`` as an int >= lo; fractions, bools and text raise."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ConfigurationError(f"{name} must be an integer >= {lo}; got {value!r}: {fix}")
-    if value < lo:
-        raise ConfigurationError(f"{name} must be >= {lo}; got {value!r}: {fix}")
-    return int(value)

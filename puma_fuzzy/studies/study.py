@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import positive_number, positive_time, whole_number
 from ..errors import ConfigurationError
 from .conditions import Conditions
 from .cost import Cost
@@ -82,13 +83,10 @@ class StudySettings:
         from .tune import SAMPLERS
 
         for name in ("n_trials", "batch_size", "n_plants", "held_out_plants"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigurationError(f"{name} must be an integer >= 1; got {v!r}")
-        for name in ("t_final", "held_out_t_final", "dt", "control_dt", "velocity_cutoff"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
-                raise ConfigurationError(f"{name} must be a number > 0; got {v!r}")
+            whole_number(name, getattr(self, name), 1)
+        for name in ("t_final", "held_out_t_final", "dt", "control_dt"):
+            positive_time(name, getattr(self, name))
+        positive_number("velocity_cutoff", self.velocity_cutoff, fix=" Hz")
         if not self.lambdas or not all(
             isinstance(x, (int, float)) and x >= 0 for x in self.lambdas
         ):

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import whole_number
 from ..errors import ConfigurationError, MissingDependencyError
 from .conditions import Conditions
 from .cost import Cost, term_values
@@ -397,12 +398,6 @@ def _params(family: Family, values: list[dict[str, float]], n: int) -> dict[str,
     return out
 
 
-def _whole(name: str, value: Any, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ConfigurationError(f"{name} must be an integer >= {lo}; got {value!r}")
-    return int(value)
-
-
 def tune(
     family: Family,
     nominal: Any,
@@ -460,8 +455,8 @@ def tune(
     cost = Cost() if cost is None else cost
     n = int(nominal.nv)
     cost.check(n)
-    n_trials = _whole("n_trials", n_trials, 1)
-    batch_size = _whole("batch_size", batch_size, 1)
+    n_trials = whole_number("n_trials", n_trials, 1)
+    batch_size = whole_number("batch_size", batch_size, 1)
     n_batches = -(-n_trials // batch_size)
     options = dict(controller_options or {})
     dists = _distributions(optuna, family, n)
