@@ -53,6 +53,10 @@ class RobotDynamics:
         self._sign = self.friction.model == "sign"  # one compiled call per friction term
         self._model = robots[0].model
         self._data = self._model.createData()
+        # one row calls Pinocchio directly, in the ABA convention of the stacked rows, so a
+        # row's numbers do not depend on how many rows run with it
+        world = self.options.get("convention", "world") == "world"
+        self._conv = pin.Convention.WORLD if world else pin.Convention.LOCAL
         self._batch: dict[int, BatchDynamics] = {}
         self.name = str(getattr(robots[0], "name", "robot"))
 
@@ -99,7 +103,7 @@ class RobotDynamics:
         else:
             tau = f.added_to(tau, v, -1.0)
         if q.shape[0] == 1:  # one row: Pinocchio directly (the single-run fast path)
-            return pin.aba(self._model, self._data, q[0], v[0], tau[0])[None, :]
+            return pin.aba(self._model, self._data, q[0], v[0], tau[0], self._conv)[None, :]
         return self._stacked(q.shape[0]).run_unchecked("aba", q, v, tau).copy()
 
     def inverse_dynamics(

@@ -245,47 +245,16 @@ def _run_chunk(
     uncertainty: Any,
     rows: Any,
     lo: int,
-    keep: tuple[int, int],
     kwargs: dict[str, Any],
 ) -> BatchResult | _ChunkDivergence:
-    """One task: build plants lo, lo+1, ... from their table rows, run them here.
-
-    Returns rows ``keep`` = [a, b) of the run (all of them unless a companion plant was
-    added to a lone plant: see :func:`_run_bounds`).
-    """
+    """One task: build plants lo, lo+1, ... from their table rows, run them here."""
     plants = uncertainty.plants(nominal, rows)
     try:
         batch = simulate_batch(plants, controller, trajectory, t_final, dt, **kwargs)
     except DivergenceError as exc:
         message = _PLANT_IN_MESSAGE.sub(lambda m: f"plant {lo + int(m[1])} diverged", str(exc))
         return _ChunkDivergence(message, exc.time, exc.joint, exc.result)
-    if keep == (0, len(plants)):
-        return batch
-    a, b = keep
-    return replace(
-        batch,
-        signals={k: v[:, a:b] for k, v in batch.signals.items()},
-        tau_ext=batch.tau_ext[:, a:b] if batch.tau_ext.ndim == 3 else batch.tau_ext,
-        metrics={k: v[a:b] for k, v in batch.metrics.items()},
-        diverged=batch.diverged[a:b],
-        divergence_time=batch.divergence_time[a:b],
-        meta=dict(batch.meta, n_plants=b - a),
-    )
-
-
-def _run_bounds(lo: int, hi: int, B: int) -> tuple[int, int, tuple[int, int]]:
-    """Rows to run for chunk [lo, hi) of B plants, and the part of them to keep.
-
-    One plant alone takes Pinocchio's single-row path, which rounds differently from the
-    stacked models of a batch (about 1e-17 relative). When the whole study has B > 1 plants,
-    a lone plant therefore runs with a neighbour (the one before it, or after it for plant
-    0) and only its own row is kept: the result stays the same bit for bit.
-    """
-    if hi - lo > 1 or B == 1:
-        return lo, hi, (0, hi - lo)
-    if lo > 0:
-        return lo - 1, hi, (1, 2)
-    return lo, hi + 1, (0, 1)
+    return batch
 
 
 def _split(value: Any, lo: int, hi: int) -> Any:
@@ -378,14 +347,11 @@ def _chunked(
     per_row_controller = controller.n_rows is not None
     shared.update(workers=1, progress=False, on_interrupt="raise")
     tasks = []
-    for lo_, hi_ in bounds:
-        lo, hi, keep = _run_bounds(lo_, hi_, B)
+    for lo, hi in bounds:
         task_kwargs = dict(shared, **{k: _split(v, lo, hi) for k, v in per_row.items()})
         ctrl = controller.rows(lo, hi) if per_row_controller else controller
         rows = _table_rows(table, slice(lo, hi))
-        tasks.append(
-            (nominal, ctrl, trajectory, t_final, dt, uncertainty, rows, lo, keep, task_kwargs)
-        )
+        tasks.append((nominal, ctrl, trajectory, t_final, dt, uncertainty, rows, lo, task_kwargs))
     t_start = time.perf_counter()
     run_meta = {
         "executor": "none" if executor is None else type(executor).__name__,

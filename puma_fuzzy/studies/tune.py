@@ -113,16 +113,11 @@ def _evaluate(family, nominal, params, conditions, cost, options, executor, chun
     from .executors import chunk_bounds, run_tasks
 
     bounds = chunk_bounds(K, chunk_size)
-    # a batch of one row takes Pinocchio's single-row path, which rounds differently (about
-    # 1e-17) from the stacked rows: a lone candidate on one condition runs twice, one kept
-    lone = conditions.n_conditions == 1 and K > 1
     tasks = [
-        (family, nominal, {k: v[[lo] * 2 if lone and hi - lo == 1 else slice(lo, hi)]
-                           for k, v in params.items()}, conditions, cost, options)
+        (family, nominal, {k: v[lo:hi] for k, v in params.items()}, conditions, cost, options)
         for lo, hi in bounds
-    ]  # fmt: skip
+    ]
     parts = run_tasks(_evaluate_task, tasks, executor=executor, progress=False, desc="candidates")
-    parts = [_first(p, hi - lo) for p, (lo, hi) in zip(parts, bounds, strict=True)]
     out: dict[str, Any] = {}
     for key in ("value", "violation", "feasible"):
         out[key] = np.concatenate([p[key] for p in parts])
@@ -131,14 +126,6 @@ def _evaluate(family, nominal, params, conditions, cost, options, executor, chun
     out["per_joint"] = {
         k: np.concatenate([p["per_joint"][k] for p in parts]) for k in parts[0]["per_joint"]
     }
-    return out
-
-
-def _first(res: dict[str, Any], k: int) -> dict[str, Any]:
-    """Return the first k candidates of an evaluation."""
-    out: dict[str, Any] = {}
-    for key, value in res.items():
-        out[key] = {n: v[:k] for n, v in value.items()} if isinstance(value, dict) else value[:k]
     return out
 
 
