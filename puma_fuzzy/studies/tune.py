@@ -221,12 +221,8 @@ def evaluate(
          for k, v in params.items() if k not in family.fixed}  # fmt: skip
     out = evaluate_candidates(family, nominal, P, conditions, cost, controller_options)
     C = conditions.n_conditions
-    single = Cost(
-        terms=cost.terms, scales=cost.scales, joint_weights=cost.joint_weights,
-        peak_torque=cost.peak_torque, variation_budget=cost.variation_budget,
-    )  # fmt: skip
     # the cost of each condition alone: evaluate with C "candidates" of one condition each
-    per_cond = single.evaluate(
+    per_cond = cost.evaluate(
         {k: v.reshape(C, 1, n) for k, v in out["per_joint"].items()},
         out["diverged"].reshape(C, 1),
     )
