@@ -118,6 +118,14 @@ class Family:
         """
         raise NotImplementedError(f"{type(self).__name__} must override build(robot, params)")
 
+    def group_key(self, params: dict[str, np.ndarray]) -> np.ndarray | None:
+        """Sort key of the candidates (B,) that :func:`tune` groups into blocks, or None.
+
+        Override when candidates with equal keys share something costly to build (the fuzzy
+        family: one fuzzy system per distinct peak); None keeps the optimiser's order.
+        """
+        return None
+
     def complete(self, params: Mapping[str, np.ndarray], B: int, n: int) -> dict[str, np.ndarray]:
         """Add the fixed parameters (as (B, n) arrays) to the tuned ones."""
         out = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}

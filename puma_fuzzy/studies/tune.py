@@ -453,17 +453,13 @@ def tune(
     from .._progress import progress_bar
 
     bar = progress_bar(show, total=n_batches, desc=f"tune {family.name}", unit="batch")
-    key = getattr(family, "group_key", None)
     try:
         for _ in range(n_batches):
             asked = [study.ask(dists) for _ in range(batch_size)]
             params = _params(family, [t.params for t in asked], n)
-            # candidates sharing a fuzzy system next to each other (fewer controller blocks)
-            order = (
-                np.argsort(key(family.complete(params, batch_size, n)), kind="stable")
-                if key is not None
-                else np.arange(batch_size)
-            )
+            # candidates that share a block (e.g. a fuzzy system) next to each other
+            key = family.group_key(family.complete(params, batch_size, n))
+            order = np.arange(batch_size) if key is None else np.argsort(key, kind="stable")
             res = _evaluate(
                 family, nominal, {k: v[order] for k, v in params.items()}, conditions, cost,
                 options, executor, chunk_size,
