@@ -298,6 +298,7 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: _study_settings(n_trials=0), "n_trials must be"),
         (lambda: Conditions.make(UR5, trajectory=pf.PaperTrajectory()), "has 3 joints but"),
         (lambda: Conditions.make(ROBOT, q0=np.zeros(3)), "set by the tuner"),
+        (lambda: Conditions.make(ROBOT, sensor="encoder"), "sensor must be a puma_fuzzy.Sensor"),
         (
             lambda: evaluate(
                 FixedGains(Kp=np.ones(4)), ROBOT, {"Kv": 1.0}, _exact_step(np.zeros(3)), Cost()

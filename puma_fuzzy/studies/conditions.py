@@ -20,6 +20,7 @@ import numpy as np
 
 from .._validation import positive_time, whole_number
 from ..errors import ConfigurationError
+from ..sim.measurement import Sensor
 from ..sim.trajectory import PaperTrajectory, as_trajectory
 
 __all__ = ["Conditions", "PAPER_ERROR_DEG"]
@@ -121,6 +122,12 @@ class Conditions:
             plants = uncertainty.plants(nominal, table)
         qd0 = np.asarray(traj(np.array([0.0]))[0])[0]
         rows = [(p, qd0 - e) for p in plants for e in E]
+        sensor = loop.get("sensor")
+        if sensor is not None and not isinstance(sensor, Sensor):
+            raise ConfigurationError(
+                f"sensor must be a puma_fuzzy.Sensor(counts_per_rev=, velocity=, "
+                f"velocity_cutoff=, noise=, delay=) or None; got {sensor!r}"
+            )
         for key in ("q0", "v0", "controller_model", "log_every", "workers", "on_divergence"):
             if key in loop:
                 raise ConfigurationError(
@@ -156,11 +163,8 @@ class Conditions:
         loop = dict(self.loop)
         loop.pop("noise", None)
         sensor = loop.pop("sensor", None)
-        delay = int(getattr(sensor, "delay", 0) or 0)
-        if sensor is not None and delay:
-            from ..sim.measurement import Sensor
-
-            loop["sensor"] = Sensor(delay=delay)
+        if sensor is not None and sensor.delay:
+            loop["sensor"] = Sensor(delay=sensor.delay)
         return replace(self, loop=loop)
 
     @property
@@ -172,10 +176,10 @@ class Conditions:
         if s is None:
             return False
         return bool(
-            getattr(s, "noise", None) is not None
-            or getattr(s, "counts_per_rev", None)
-            or getattr(s, "velocity", "sensor") != "sensor"
-            or getattr(s, "velocity_cutoff", None)
+            s.noise is not None
+            or s.counts_per_rev is not None
+            or s.velocity != "sensor"
+            or s.velocity_cutoff is not None
         )
 
     def rows(self, K: int) -> dict[str, Any]:
