@@ -21,6 +21,7 @@ schedulers, plants and noise streams with it, together with the states.
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -28,6 +29,9 @@ import numpy as np
 from .errors import ConfigurationError
 
 __all__ = [
+    "LAW_CTC",
+    "LAW_PD_GRAVITY",
+    "CompiledLaw",
     "Controller",
     "Disturbance",
     "Dynamics",
@@ -67,6 +71,38 @@ class Dynamics(Protocol):
         """Return the models of rows lo..hi-1."""
         ...
 
+    def native_rows(self) -> Any:
+        """Return the models inside the native library (for the compiled step), or why not."""
+        ...
+
+
+LAW_CTC = 0  # tau = M (a_d + Kv e' + Kp e) + C v + G [+ F]
+LAW_PD_GRAVITY = 1  # tau = Kp e + Kv e' + G [+ F]
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledLaw:
+    """A built-in control law as numbers, for the compiled step (:mod:`.sim.compiled_step`).
+
+    The compiled step evaluates it with the same numba kernels the controller's
+    :meth:`~Controller.torque` calls, and RNEA from Pinocchio's C++ API.
+
+    Attributes:
+        kind: :data:`LAW_CTC` or :data:`LAW_PD_GRAVITY`.
+        Kp, Kv: fixed gains, (n,) or (B, n) (ignored when ``fuzzy`` is given).
+        fuzzy: the packed arrays (Fa, Ia) of a fuzzy scheduler's fused kernel, or None.
+        friction_compensation: add the controller model's F(v).
+        tau_limit: (n,) N m, or None.
+
+    """
+
+    kind: int
+    Kp: np.ndarray
+    Kv: np.ndarray
+    fuzzy: tuple[np.ndarray, np.ndarray] | None
+    friction_compensation: bool
+    tau_limit: np.ndarray | None
+
 
 class GainScheduler:
     """Base class of gain schedulers: diagonal CTC gains from the tracking error.
@@ -94,6 +130,13 @@ class GainScheduler:
     def rows(self, lo: int, hi: int) -> GainScheduler:
         """Return the scheduler of rows lo..hi-1 (itself when it has no per-row parameters)."""
         return self
+
+    def compiled(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Return the packed arrays of the fused fuzzy kernel, when :meth:`command` is that kernel.
+
+        None (the default): the compiled step does not apply and the Python loop runs.
+        """
+        return None
 
 
 @runtime_checkable
@@ -242,6 +285,15 @@ class Controller:
 
     def logged_gains(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(Kp, Kv) used by the last :meth:`torque` call, (B, n), for the log; None: not logged."""
+        return None
+
+    def compiled_law(self) -> CompiledLaw | None:
+        """Return the law as a :class:`CompiledLaw`, or None (the default).
+
+        None keeps the run in the Python loop, which calls :meth:`command`. The built-in
+        controllers return their law only when :meth:`torque` and :meth:`command` are their own
+        (a subclass that overrides either runs its override).
+        """
         return None
 
     # ---- rows and models ------------------------------------------------------------------

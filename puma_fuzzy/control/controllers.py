@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from .._validation import finite_array, per_joint
-from ..contracts import Controller, GainScheduler
+from ..contracts import LAW_CTC, LAW_PD_GRAVITY, CompiledLaw, Controller, GainScheduler
 from ..errors import ConfigurationError, InputError
 
 __all__ = [
@@ -201,6 +201,25 @@ class ComputedTorqueController(Controller):
         """(Kp, Kv) of the last torque call."""
         return self._last
 
+    def compiled_law(self) -> CompiledLaw | None:
+        """Return the law for the compiled step: fixed gains or a fuzzy scheduler's fused kernel.
+
+        None with gain scales, a scheduler without a fused kernel, or an overridden method.
+        """
+        own = ComputedTorqueController
+        if type(self).torque is not own.torque or type(self).command is not Controller.command:
+            return None
+        if self.kp_scale is not None or self.kv_scale is not None:
+            return None
+        fuzzy = None
+        if self.scheduler is not None:
+            fuzzy = self.scheduler.compiled()
+            if fuzzy is None:
+                return None
+        return CompiledLaw(
+            LAW_CTC, self.Kp, self.Kv, fuzzy, self.friction_compensation, self.tau_limit
+        )
+
     def describe(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict (for result metadata)."""
         d = super().describe()
@@ -244,6 +263,15 @@ class PDGravityController(Controller):
     def logged_gains(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the fixed (Kp, Kv)."""
         return self.Kp, self.Kv
+
+    def compiled_law(self) -> CompiledLaw | None:
+        """Return the law for the compiled step (None when a subclass overrides a method)."""
+        own = PDGravityController
+        if type(self).torque is not own.torque or type(self).command is not Controller.command:
+            return None
+        return CompiledLaw(
+            LAW_PD_GRAVITY, self.Kp, self.Kv, None, self.friction_compensation, self.tau_limit
+        )
 
     def describe(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict."""

@@ -331,6 +331,12 @@ class FuzzyGainScheduler(GainScheduler):
             tabulate=tabulate,
         )
 
+    def compiled(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(Fa, Ia) of ``command_serial`` when the parameters are shared (None per row)."""
+        if self.n_rows is not None or type(self).command is not FuzzyGainScheduler.command:
+            return None
+        return self._Fa, self._Ia
+
     def command(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

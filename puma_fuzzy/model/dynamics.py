@@ -58,6 +58,7 @@ class RobotDynamics:
         world = self.options.get("convention", "world") == "world"
         self._conv = pin.Convention.WORLD if world else pin.Convention.LOCAL
         self._batch: dict[int, BatchDynamics] = {}
+        self._native: Any = None  # native_rows(), built on first use in each process
         self.name = str(getattr(robots[0], "name", "robot"))
 
     @classmethod
@@ -90,7 +91,8 @@ class RobotDynamics:
     def describe(self) -> dict[str, Any]:
         """Describe the method and layout of the batch evaluation (for result metadata)."""
         if not self._batch:
-            return {"method": "single", "group_size": 1}
+            compiled = self._native is not None and not isinstance(self._native, str)
+            return {"method": "native" if compiled else "single", "group_size": 1}
         bd = next(iter(self._batch.values()))
         return {"method": bd.method, "group_size": bd.group_size}
 
@@ -126,6 +128,34 @@ class RobotDynamics:
         z = np.zeros_like(q)
         return self.inverse_dynamics(q, z, z, friction=False)
 
+    def native_rows(self) -> Any:
+        """Return these models inside the native library, or why they cannot be (a string).
+
+        A :class:`~puma_fuzzy.model.native.NativeRows`, built once per process.
+        """
+        if self._native is None:
+            from . import native
+
+            method = self.options.get("method", "auto")
+            if method != "auto":
+                self._native = f"method={method!r} asks for the stacked Pinocchio models"
+            elif not native.available():
+                self._native = native.status()
+            elif self.friction.model != "sign":
+                self._native = f"friction model {self.friction.model!r} (compiled step: 'sign')"
+            else:
+                reasons = {native.unsupported_reason(r.model) for r in self.robots} - {None}
+                if reasons:
+                    self._native = reasons.pop() or ""
+                else:
+                    self._native = native.NativeRows.of(
+                        [r.model for r in self.robots],
+                        self.friction.Fv,
+                        self.friction.Fc,
+                        self._conv == pin.Convention.WORLD,
+                    )
+        return self._native
+
     def __repr__(self) -> str:
         rows = "shared" if self.n_rows is None else f"{self.n_rows} rows"
         return f"RobotDynamics({self.name!r}, n={self.n_joints}, {rows})"
@@ -133,6 +163,7 @@ class RobotDynamics:
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_batch"] = {}
+        state["_native"] = None
         state.pop("_data")
         return state
 

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .._validation import finite_array, per_joint
 from ..errors import ConfigurationError, InputError
@@ -220,53 +221,25 @@ class MetricsAccumulator:
         self.last_abs = None
 
     def update(self, t: np.ndarray, e: np.ndarray, tau: np.ndarray, first: bool) -> None:
-        """Add samples t (C,), e and tau (C, B, n); the first sample repeats the last one fed."""
-        ae = np.abs(e)
-        at = np.abs(tau)
-        if t.size >= 2:
-            # trapezoid rule as one weighted sum per signal: int f dt = sum_k w_k f_k with
-            # w_0 = (t_1 - t_0)/2, w_k = (t_{k+1} - t_{k-1})/2, w_last = (t_last - t_prev)/2
-            # (the same integral as np.trapezoid, with fewer passes over the chunk)
-            h = np.diff(t)
-            w = np.empty_like(t)
-            w[0] = h[0] / 2
-            w[-1] = h[-1] / 2
-            w[1:-1] = (h[:-1] + h[1:]) / 2
-            # (no BLAS: its summation order depends on the batch layout, and results must not
-            # depend on how plants are split between workers)
-            wc = w[:, None, None]
-            self.e2 += (wc * (e * e)).sum(axis=0)
-            self.ae += (wc * ae).sum(axis=0)
-            self.tae += ((w * t)[:, None, None] * ae).sum(axis=0)
-            self.tau2 += (wc * (tau * tau)).sum(axis=0)
-            self.tv += np.abs(np.diff(tau, axis=0)).sum(axis=0)
-            # settling: last sample outside the band, candidates 0..C-2 (C-1 is the next
-            # chunk's first sample, or the run's end, handled in finish())
-            out = ae[:-1] > self.band
-            anyout = out.any(axis=0)
-            if anyout.any():
-                last = out.shape[0] - 1 - np.argmax(out[::-1], axis=0)
-                b_idx, j_idx = np.nonzero(anyout)
-                k = last[b_idx, j_idx]
-                self.found[b_idx, j_idx] = True
-                self.k_t0[b_idx, j_idx] = t[k]
-                self.k_t1[b_idx, j_idx] = t[k + 1]
-                self.m0[b_idx, j_idx] = ae[k, b_idx, j_idx]
-                self.m1[b_idx, j_idx] = ae[k + 1, b_idx, j_idx]
-        np.maximum(self.emax, ae.max(axis=0), out=self.emax)
-        np.maximum(self.taumax, at.max(axis=0), out=self.taumax)
-        after = t >= self.transient
-        if after.any():
-            i0 = int(np.argmax(after))
-            ta = t[i0:]
+        """Add samples t (C,), e and tau (C, B, n); the first sample repeats the last one fed.
+
+        One compiled call (:func:`_accumulate`): the same sums, in the same order, as the
+        numpy expressions in its docstring.
+        """
+        t = np.ascontiguousarray(t, dtype=np.float64)
+        e = np.ascontiguousarray(e, dtype=np.float64)
+        tau = np.ascontiguousarray(tau, dtype=np.float64)
+        i0 = _accumulate(
+            t, e, tau, self.band, self.transient, self.e2, self.ae, self.tae, self.tau2,
+            self.tv, self.e2a, self.emax, self.emaxa, self.taumax, self.found, self.k_t0,
+            self.k_t1, self.m0, self.m1,
+        )  # fmt: skip
+        if i0 >= 0:
             if self.t_after0 is None:
-                self.t_after0 = float(ta[0])
-            if ta.size >= 2:
-                self.e2a += np.trapezoid(e[i0:] ** 2, ta, axis=0)
-            np.maximum(self.emaxa, ae[i0:].max(axis=0), out=self.emaxa)
-            self.n_after += ta.size - (0 if first or i0 > 0 else 1)
+                self.t_after0 = float(t[i0])
+            self.n_after += t.size - i0 - (0 if first or i0 > 0 else 1)
         self.t_last = float(t[-1])
-        self.last_abs = ae[-1]
+        self.last_abs = np.abs(e[-1])
 
     def finish(self) -> dict[str, np.ndarray]:
         """Return the metrics of everything fed, name -> (B, n)."""
@@ -293,3 +266,99 @@ class MetricsAccumulator:
                 "rms_torque": np.sqrt(self.tau2 / span) if span > 0 else nan,
                 "torque_variation": self.tv.copy(),
             }
+
+
+@njit(cache=True)
+def _max_nan(a, b):  # pragma: no cover - compiled
+    """np.maximum(a, b): NaN when either is NaN."""
+    if a != a or b != b:
+        return np.nan
+    return a if a > b else b
+
+
+@njit(cache=True)
+def _accumulate(t, e, tau, band, transient, e2, ae, tae, tau2, tv, e2a, emax, emaxa, taumax,
+                found, k_t0, k_t1, m0, m1):  # fmt: skip  # pragma: no cover - compiled
+    """Add a chunk t (C,), e, tau (C, B, n) to the sums; return the first index after transient.
+
+    (-1: none.)
+
+    With the trapezoid weights w_0 = h_0/2, w_k = (h_{k-1} + h_k)/2, w_last = h_last/2
+    (h = diff(t)), it adds, summing over k in order (numpy's reduction over axis 0):
+    e2 += sum w (e e), ae += sum w |e|, tae += sum (w t) |e|, tau2 += sum w (tau tau),
+    tv += sum |tau_{k+1} - tau_k|, e2a += np.trapezoid(e[i0:]**2, t[i0:]); the maxima of |e|,
+    |e| after the transient and |tau| (NaN propagates); and the last sample 0..C-2 outside
+    the band (settling).
+    """
+    C, B, n = e.shape
+    i0 = -1
+    for k in range(C):
+        if t[k] >= transient:
+            i0 = k
+            break
+    w = np.empty(C)
+    if C >= 2:
+        w[0] = (t[1] - t[0]) / 2
+        w[C - 1] = (t[C - 1] - t[C - 2]) / 2
+        for k in range(1, C - 1):
+            w[k] = ((t[k] - t[k - 1]) + (t[k + 1] - t[k])) / 2
+    for b in range(B):
+        for j in range(n):
+            if C >= 2:
+                x = e[0, b, j]
+                y = tau[0, b, j]
+                s_e2 = w[0] * (x * x)
+                s_ae = w[0] * abs(x)
+                s_tae = (w[0] * t[0]) * abs(x)
+                s_tau2 = w[0] * (y * y)
+                s_tv = abs(tau[1, b, j] - y)
+                for k in range(1, C):
+                    x = e[k, b, j]
+                    y = tau[k, b, j]
+                    s_e2 += w[k] * (x * x)
+                    s_ae += w[k] * abs(x)
+                    s_tae += (w[k] * t[k]) * abs(x)
+                    s_tau2 += w[k] * (y * y)
+                    if k < C - 1:
+                        s_tv += abs(tau[k + 1, b, j] - y)
+                e2[b, j] += s_e2
+                ae[b, j] += s_ae
+                tae[b, j] += s_tae
+                tau2[b, j] += s_tau2
+                tv[b, j] += s_tv
+                for k in range(C - 2, -1, -1):
+                    if abs(e[k, b, j]) > band[j]:
+                        found[b, j] = True
+                        k_t0[b, j] = t[k]
+                        k_t1[b, j] = t[k + 1]
+                        m0[b, j] = abs(e[k, b, j])
+                        m1[b, j] = abs(e[k + 1, b, j])
+                        break
+            me = abs(e[0, b, j])
+            mt = abs(tau[0, b, j])
+            for k in range(1, C):
+                x = abs(e[k, b, j])
+                if x > me or x != x:
+                    me = x if me == me else me
+                y = abs(tau[k, b, j])
+                if y > mt or y != y:
+                    mt = y if mt == mt else mt
+            emax[b, j] = _max_nan(emax[b, j], me)
+            taumax[b, j] = _max_nan(taumax[b, j], mt)
+            if i0 >= 0:
+                if C - i0 >= 2:
+                    x = e[i0, b, j]
+                    z = e[i0 + 1, b, j]
+                    s = ((t[i0 + 1] - t[i0]) * (z * z + x * x)) / 2.0
+                    for k in range(i0 + 1, C - 1):
+                        x = e[k, b, j]
+                        z = e[k + 1, b, j]
+                        s += ((t[k + 1] - t[k]) * (z * z + x * x)) / 2.0
+                    e2a[b, j] += s
+                ma = abs(e[i0, b, j])
+                for k in range(i0 + 1, C):
+                    x = abs(e[k, b, j])
+                    if x > ma or x != x:
+                        ma = x if ma == ma else ma
+                emaxa[b, j] = _max_nan(emaxa[b, j], ma)
+    return i0

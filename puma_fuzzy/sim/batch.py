@@ -32,6 +32,7 @@ from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
+from .compiled_step import ENGINES
 from .core import Loop, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
@@ -206,6 +207,7 @@ def simulate_batch(
     group_size: int = 20,
     convention: str = "world",
     workers: int | None = None,
+    engine: str = "auto",
     meta: dict[str, Any] | None = None,
 ) -> BatchResult:
     """Simulate B plants, each with its own parameters, under ``controller``, in lock step.
@@ -264,6 +266,11 @@ def simulate_batch(
             to ``simulate``; "world" agrees to rounding, about 1e-15 relative).
         workers: processes sharing the plants (fork; Linux). None: the cores available when
             the run is big enough (B >= 64 and more than about 1 s of work), else 1.
+        engine: ``"auto"`` (the compiled step, :mod:`~puma_fuzzy.sim.compiled_step`, where it
+            applies: semi-implicit Euler, no sensor, a built-in controller, the native
+            library built; else the Python loop), ``"python"`` (always the Python loop) or
+            ``"compiled"`` (refused with the reason where it does not apply). Same numbers
+            to rounding; ``result.meta["engine"]`` says which ran.
         meta: extra metadata stored in the result.
 
     Returns:
@@ -306,6 +313,7 @@ def simulate_batch(
     convention = _choice("convention", convention, ("world", "local"))
     on_divergence = _choice("on_divergence", on_divergence, ("raise", "flag"))
     on_interrupt = _choice("on_interrupt", on_interrupt, ("raise", "return"))
+    engine = _choice("engine", engine, ENGINES)
     lim = _limit(divergence_limit)
     log_every = whole_number("log_every", log_every, 0)
     signals = tuple(signals)
@@ -447,6 +455,7 @@ def simulate_batch(
         band=band_arr,
         transient=float(transient),
         sensor=None if sensor is None else sensor.state(v, hold * dt),
+        engine=engine,
     )
     joint_names = list(getattr(plants[0], "joint_names", [f"joint{j + 1}" for j in range(n)]))
     run_meta: dict[str, Any] = {

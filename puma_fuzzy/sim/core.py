@@ -34,10 +34,11 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
+from . import compiled_step as cs
+from .integrators import euler_step, inside
 
 __all__ = ["CHUNK", "Loop", "run_loop"]
 
@@ -66,6 +67,8 @@ class Loop:
         log_idx: step indices logged (sorted); empty for metrics only.
         signals: logged signal names (subset of SIGNALS).
         band, transient: metric settings (rad per joint, s).
+        engine: "auto" (the compiled step where it applies, else the Python loop),
+            "python" or "compiled" (refused where it does not apply).
 
     """
 
@@ -91,6 +94,7 @@ class Loop:
     band: np.ndarray
     transient: float
     sensor: Any = None
+    engine: str = "auto"
 
     @property
     def n_rows(self) -> int:
@@ -165,16 +169,50 @@ def run_loop(
         first = st["flushed"] < 0
         E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - bq[:rows]
         acc.update(t[s0 : k_last + 1], E, btau[:rows], first)
-        if logs:
+        if logs:  # log_idx is an arithmetic progression: the rows to copy are one slice
             lo_ = s0 if first else s0 + 1
-            sel = log_idx[(log_idx >= lo_) & (log_idx <= k_last)]
-            if sel.size:
-                dst = np.searchsorted(log_idx, sel)
+            d0 = int(np.searchsorted(log_idx, lo_, "left"))
+            d1 = int(np.searchsorted(log_idx, k_last, "right"))
+            if d1 > d0:
+                a0 = int(log_idx[d0]) - s0
+                a1 = int(log_idx[d1 - 1]) - s0 + 1
+                step = int(log_idx[d0 + 1] - log_idx[d0]) if d1 - d0 > 1 else 1
                 for name, arr in logs.items():
-                    arr[dst] = buf[name][sel - s0]
+                    arr[d0:d1] = buf[name][a0:a1:step]
         st["flushed"] = k_last
         tick(k_last)
 
+    def diverge(qn: np.ndarray, vn: np.ndarray, k: int) -> bool:
+        """Record the plants that left the limit at step k + 1; True: stop the run (raise)."""
+        nonlocal divergence
+        bad = ~((np.abs(qn) < lim).all(axis=1) & (np.abs(vn) < lim).all(axis=1))
+        new = bad & ~diverged
+        if loop.on_divergence == "raise" and new.any():
+            b = int(np.flatnonzero(new)[0])
+            x = np.concatenate([qn[b], vn[b]])
+            j = int(np.flatnonzero(~(np.abs(x) < lim))[0])
+            divergence = {
+                "plant": b,
+                "time": float(t[k + 1]),
+                "joint": j % n,
+                "which": "position" if j < n else "velocity",
+                "q": float(qn[b, j % n]),
+                "v": float(vn[b, j % n]),
+            }
+            stop[0] = 1  # tell the other workers
+            return True
+        diverged[:] |= bad
+        t_div[new] = t[k + 1]
+        return False
+
+    compiled = cs.plan(loop, loop.engine)
+    if isinstance(compiled, str) and loop.engine == "compiled":
+        from ..errors import ConfigurationError
+
+        raise ConfigurationError(
+            f"engine='compiled' does not apply to this run: {compiled}; use engine='auto' "
+            "(the Python loop where the compiled step does not apply)"
+        )
     q = loop.q0.copy()
     v = loop.v0.copy()
     tau = Kp = Kv = None
@@ -182,7 +220,11 @@ def run_loop(
     k = 0
     row = 0
     try:
-        while True:
+        if not isinstance(compiled, str):
+            interrupted = _run_compiled(
+                loop, compiled, q, v, buf, flush, diverge, diverged, st, stop
+            )
+        while isinstance(compiled, str):
             i = stride * k
             if k % hold == 0:
                 if one:
@@ -250,28 +292,14 @@ def run_loop(
                     sum_a = sum_a + w * as_
                 qn = q + h6 * sum_v
                 vn = v + h6 * sum_a
-                ok = _inside(qn, vn, lim)
+                ok = inside(qn, vn, lim)
             else:
-                qn, vn, ok = _euler(q, v, a, dt, lim)
+                qn = np.empty_like(q)
+                vn = np.empty_like(v)
+                ok = euler_step(q, v, a, dt, lim, qn, vn)
             if not ok:
-                bad = ~((np.abs(qn) < lim).all(axis=1) & (np.abs(vn) < lim).all(axis=1))
-                new = bad & ~diverged
-                if loop.on_divergence == "raise" and new.any():
-                    b = int(np.flatnonzero(new)[0])
-                    x = np.concatenate([qn[b], vn[b]])
-                    j = int(np.flatnonzero(~(np.abs(x) < lim))[0])
-                    divergence = {
-                        "plant": b,
-                        "time": float(t[k + 1]),
-                        "joint": j % n,
-                        "which": "position" if j < n else "velocity",
-                        "q": float(qn[b, j % n]),
-                        "v": float(vn[b, j % n]),
-                    }
-                    stop[0] = 1  # tell the other workers
+                if diverge(qn, vn, k):
                     break
-                diverged |= bad
-                t_div[new] = t[k + 1]
                 any_diverged = True
             if any_diverged:  # frozen plants keep their last good position, at rest
                 qn[diverged] = q[diverged]
@@ -296,32 +324,86 @@ def run_loop(
         "written": st["written"],
         "interrupted": interrupted,
         "divergence": divergence,
-        "dynamics": plant.describe(),
+        "dynamics": {
+            **plant.describe(),
+            "engine": "compiled" if not isinstance(compiled, str) else f"python ({compiled})",
+        },
     }
 
 
-@njit(cache=True)
-def _euler(q, v, a, dt, lim):  # pragma: no cover - compiled
-    """Semi-implicit Euler v' = v + dt a, q' = q + dt v'; and whether all |q'|, |v'| < lim."""
-    qn = np.empty_like(q)
-    vn = np.empty_like(v)
-    ok = True
-    for b in range(q.shape[0]):
-        for j in range(q.shape[1]):
-            x = v[b, j] + dt * a[b, j]
-            y = q[b, j] + dt * x
-            vn[b, j] = x
-            qn[b, j] = y
-            if not (abs(x) < lim and abs(y) < lim):
-                ok = False
-    return qn, vn, ok
+def _run_compiled(
+    loop: Loop,
+    plan: cs.CompiledPlan,
+    q: np.ndarray,
+    v: np.ndarray,
+    buf: dict[str, np.ndarray],
+    flush: Any,
+    diverge: Any,
+    diverged: np.ndarray,
+    st: dict[str, int],
+    stop: Any,
+) -> bool:
+    """Run the whole loop with the compiled step (q, v updated in place); return interrupted.
 
-
-@njit(cache=True)
-def _inside(q, v, lim):  # pragma: no cover - compiled
-    """Tell whether every |q| and |v| is below lim (NaN is not)."""
-    for b in range(q.shape[0]):
-        for j in range(q.shape[1]):
-            if not (abs(q[b, j]) < lim and abs(v[b, j]) < lim):
+    The chunk boundaries, the log and metrics flush, the divergence decisions and the stop
+    flag are the Python loop's; the steps in between are one kernel call.
+    """
+    B, n = q.shape
+    N, C, hold = loop.N, CHUNK, loop.hold
+    D = loop.D if loop.D.ndim == 3 else loop.D[:, None, :]
+    disturbed = bool(D.any())
+    noise = loop.noise
+    block = C // hold + 1  # control updates drawn at a time
+    Nq = Nv = np.zeros((1, B, n))
+    a = np.empty((B, n))
+    tau = np.zeros((B, n))
+    Kp = np.zeros((B, n))
+    Kv = np.zeros((B, n))
+    qn = np.empty((B, n))
+    vn = np.empty((B, n))
+    bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
+    state = np.zeros(5, np.int64)  # k, row, noise cursor, Euler first, any frozen
+    state[2] = Nq.shape[0] if noise is not None else 0  # noise: start by drawing
+    p, c = plan.plant, plan.ctrl
+    while True:
+        code = cs.advance(
+            state, N, C, hold, loop.dt, loop.limit, loop.Qd, loop.Vd, loop.Ad, D, disturbed,
+            noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.Fa, plan.Ia, plan.Kp,
+            plan.Kv, plan.friction_compensation, plan.tau_lim, plan.fns, c.handles, c.Fv, c.Fc,
+            p.handles, p.Fv, p.Fc, p.world, q, v, a, tau, Kp, Kv, qn, vn, bq, bv, ba, btau, bkp,
+            bkv, diverged,
+        )  # fmt: skip
+        k, row = int(state[0]), int(state[1])
+        if code == cs.CHUNK_END:
+            st["written"] = k + 1
+            flush(k)
+            for arr in buf.values():
+                arr[0] = arr[row]
+            st["chunk_start"] = k
+            state[1] = 0
+            if k == N:
                 return False
-    return True
+            if stop[0]:
+                return True
+        elif code == cs.NEED_NOISE:
+            st["written"] = k
+            draws = [noise.next() for _ in range(block)]
+            Nq = np.ascontiguousarray(np.stack([d[0] for d in draws]))
+            Nv = np.ascontiguousarray(np.stack([d[1] for d in draws]))
+            state[2] = 0
+        elif code == cs.NOT_FINITE_OR_LIMIT:
+            st["written"] = k + 1
+            if diverge(qn, vn, k):
+                return False
+            qn[diverged] = q[diverged]  # frozen plants keep their last good position, at rest
+            vn[diverged] = 0.0
+            q[:] = qn
+            v[:] = vn
+            state[0], state[1], state[3], state[4] = k + 1, row + 1, 0, 1
+        else:
+            from ..errors import InputError
+
+            raise InputError(
+                f"the controller's law got a non-finite error at step {k} (t = {loop.t[k]} s); "
+                "check the reference and the initial state"
+            )

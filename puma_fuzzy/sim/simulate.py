@@ -46,6 +46,7 @@ def simulate(
     progress: bool | None = None,
     on_interrupt: str = "raise",
     max_log_bytes: float = DEFAULT_MAX_LOG_BYTES,
+    engine: str = "auto",
     meta: dict[str, Any] | None = None,
     quiet: bool | None = None,
 ) -> SimulationResult:
@@ -75,6 +76,8 @@ def simulate(
         on_interrupt: Ctrl-C: ``"raise"`` :class:`SimulationInterrupted` carrying ``.result``,
             or ``"return"`` the partial result (with a warning).
         max_log_bytes: refuse a run whose log would exceed this many bytes.
+        engine: ``"auto"``, ``"python"`` or ``"compiled"``: see
+            :func:`~puma_fuzzy.simulate_batch` (the compiled step where it applies).
         meta: extra metadata stored in the result (e.g. the scenario name).
         quiet: deprecated, use ``progress=False``.
 
@@ -138,6 +141,7 @@ def simulate(
             max_log_bytes=max_log_bytes,
             convention="local",
             workers=1,
+            engine=engine,
             meta=meta,
         )
     except DivergenceError as exc:

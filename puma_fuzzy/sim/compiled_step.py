@@ -1,0 +1,254 @@
+r"""The compiled step: the core's loop body as one compiled call per chunk of steps.
+
+The Python loop of :mod:`~puma_fuzzy.sim.core` makes about ten Python-level calls a step
+(controller, scheduler kernel, ``pin.rnea``, friction, ``pin.aba``, log copies, the Euler
+kernel), about 1 us each. This module runs the same step in one numba kernel, with
+Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.native`):
+
+1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` and the
+   controller's compiled law (:class:`~puma_fuzzy.contracts.CompiledLaw`): the same numba
+   kernels the Python controllers call (``command_serial`` for the fuzzy gains and
+   ``a_cmd``, ``_pd_command`` for fixed gains), then RNEA on the controller's model and its
+   friction, then the torque limit;
+2. the plant: :math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau + \tau_{ext} - F(\dot q))`;
+3. the log row, then semi-implicit Euler (``euler_step``, the Python loop's kernel) and the
+   divergence test.
+
+It returns to Python at every chunk boundary (the metrics, the log copy, the progress bar and
+Ctrl-C stay in :func:`~puma_fuzzy.sim.core.run_loop`), when the divergence test fails (the
+Python loop decides: raise or freeze), and when it has used the noise drawn for it. The
+numbers are those of the Python loop to rounding (bitwise for one plant; tested).
+
+It applies to semi-implicit Euler without a sensor, for controllers that give a compiled law
+and models the native library can hold; :func:`plan` says why it does not apply otherwise,
+and the Python loop runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ..contracts import LAW_CTC
+from ..control.controllers import _pd_command
+from ..control.scheduler_kernels import command_serial
+from ..model import native
+from ..model.friction import sign_friction
+from .integrators import euler_step
+
+__all__ = ["CompiledPlan", "advance", "plan"]
+
+CHUNK_END, NOT_FINITE_OR_LIMIT, NEED_NOISE, LAW_ERROR = 0, 1, 2, 3
+ENGINES = ("auto", "python", "compiled")
+
+
+@dataclass(eq=False)
+class CompiledPlan:
+    """What the kernel needs besides the loop's own arrays (built in the running process)."""
+
+    kind: int
+    scheduled: bool
+    Fa: np.ndarray
+    Ia: np.ndarray
+    Kp: np.ndarray  # (R, n) fixed gains
+    Kv: np.ndarray
+    friction_compensation: bool
+    tau_lim: np.ndarray  # (n,), inf for no limit
+    ctrl: Any  # NativeRows of the controller's model
+    plant: Any  # NativeRows of the plants
+    fns: np.ndarray  # (2,) int64: rnea, aba addresses
+
+
+def plan(loop: Any, engine: str) -> CompiledPlan | str:
+    """Return the compiled step for ``loop``, or the reason it does not apply (a string)."""
+    if engine == "python":
+        return "engine='python'"
+    if not native.available():
+        return native.status()
+    if loop.rk4:
+        return "the compiled step integrates with semi-implicit Euler only (integrator='rk4')"
+    if loop.sensor is not None:
+        return "the compiled step has no sensor model (sensor=...)"
+    law = loop.controller.compiled_law()
+    if law is None:
+        return f"{type(loop.controller).__name__} has no compiled law (it runs its torque())"
+    ctrl_rows = loop.controller.model.native_rows()
+    if isinstance(ctrl_rows, str):
+        return f"controller model: {ctrl_rows}"
+    plant_rows = loop.plant.native_rows()
+    if isinstance(plant_rows, str):
+        return f"plant: {plant_rows}"
+    n = int(loop.q0.shape[1])
+    lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
+    return CompiledPlan(
+        kind=law.kind,
+        scheduled=law.fuzzy is not None,
+        Fa=np.zeros(1) if law.fuzzy is None else law.fuzzy[0],
+        Ia=np.zeros(1, np.int64) if law.fuzzy is None else law.fuzzy[1],
+        Kp=np.ascontiguousarray(np.asarray(law.Kp, float).reshape(-1, n)),
+        Kv=np.ascontiguousarray(np.asarray(law.Kv, float).reshape(-1, n)),
+        friction_compensation=law.friction_compensation,
+        tau_lim=np.ascontiguousarray(lim),
+        ctrl=ctrl_rows,
+        plant=plant_rows,
+        fns=np.array(native.function_addresses(), dtype=np.int64),
+    )
+
+
+@njit(cache=True)
+def _rnea_rows(fn, handles, q, v, a):  # pragma: no cover - compiled
+    """RNEA of row b on model handles[b] (or handles[0] for all rows), (B, n) -> (B, n)."""
+    B, n = q.shape
+    out = np.empty((B, n))
+    one = handles.shape[0] == 1
+    step = n * 8
+    for b in range(B):
+        h = handles[0] if one else handles[b]
+        off = b * step
+        native.call_rnea(
+            fn, h, q.ctypes.data + off, v.ctypes.data + off, a.ctypes.data + off,
+            out.ctypes.data + off,
+        )  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _aba_rows(fn, handles, q, v, tau, world, out):  # pragma: no cover - compiled
+    """ABA of row b on model handles[b] (or handles[0]) into out (B, n)."""
+    B, n = q.shape
+    one = handles.shape[0] == 1
+    step = n * 8
+    for b in range(B):
+        h = handles[0] if one else handles[b]
+        off = b * step
+        native.call_aba(
+            fn, h, q.ctypes.data + off, v.ctypes.data + off, tau.ctypes.data + off,
+            out.ctypes.data + off, world,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _rows_of(X, i, B):  # pragma: no cover - compiled
+    """Row i of a (G, n) grid repeated for B rows (a contiguous (B, n) copy)."""
+    n = X.shape[1]
+    out = np.empty((B, n))
+    for b in range(B):
+        for j in range(n):
+            out[b, j] = X[i, j]
+    return out
+
+
+@njit(cache=True)
+def _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv, c_fc,
+         qm, vm, qd, vd, ad, tau, Kp, Kv):  # fmt: skip
+    """Write the controller's torque into tau and its gains into Kp, Kv ((B, n)); status."""
+    B, n = qm.shape
+    rp = Kp_fix.shape[0] == 1
+    rv = Kv_fix.shape[0] == 1
+    if kind == LAW_CTC:
+        if scheduled:
+            out = np.empty((3, B, n))
+            if command_serial(Fa, Ia, qm, vm, qd, vd, ad, out) >= 0:
+                return LAW_ERROR
+            a_cmd = out[0]
+            Kp[:] = out[1]
+            Kv[:] = out[2]
+        else:
+            a_cmd = _pd_command(qm, vm, qd, vd, ad, Kp_fix, Kv_fix)
+            for b in range(B):
+                for j in range(n):
+                    Kp[b, j] = Kp_fix[0 if rp else b, j]
+                    Kv[b, j] = Kv_fix[0 if rv else b, j]
+        t = _rnea_rows(fns[0], c_handles, qm, vm, np.ascontiguousarray(a_cmd))
+    else:  # LAW_PD_GRAVITY: Kp e + Kv e' + G(q)
+        z = np.zeros((B, n))
+        g = _rnea_rows(fns[0], c_handles, qm, z, z)
+        t = np.empty((B, n))
+        for b in range(B):
+            for j in range(n):
+                kp = Kp_fix[0 if rp else b, j]
+                kv = Kv_fix[0 if rv else b, j]
+                t[b, j] = kp * (qd[b, j] - qm[b, j]) + kv * (vd[b, j] - vm[b, j]) + g[b, j]
+                Kp[b, j] = kp
+                Kv[b, j] = kv
+    if fcomp:  # + F(v) of the controller's model
+        t = sign_friction(c_fv, c_fc, vm, t, 1.0)
+    for b in range(B):
+        for j in range(n):
+            x = t[b, j]
+            lim = tau_lim[j]
+            tau[b, j] = -lim if x < -lim else (lim if x > lim else x)
+    return CHUNK_END
+
+
+@njit(cache=True)
+def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
+            kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+            c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world,
+            q, v, a, tau, Kp, Kv, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
+    """Run steps from st = [k, row, noise cursor, euler first, any frozen] until a stop.
+
+    Returns CHUNK_END (row C or step N written; the Euler step of k is still to do),
+    NOT_FINITE_OR_LIMIT (qn, vn of step k failed the test; nothing applied), NEED_NOISE (the
+    drawn noise is used up; call again with more) or LAW_ERROR. ``st`` is updated in place.
+    """
+    k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
+    B, n = q.shape
+    while True:
+        if euler_first == 0:
+            if k % hold == 0:
+                if noisy:
+                    if cur >= Nq.shape[0]:
+                        st[0], st[1], st[2], st[3] = k, row, cur, 0
+                        return NEED_NOISE
+                    qm = q + Nq[cur]
+                    vm = v + Nv[cur]
+                    cur += 1
+                else:
+                    qm = q
+                    vm = v
+                qd = _rows_of(Qd, k, B)
+                vd = _rows_of(Vd, k, B)
+                ad = _rows_of(Ad, k, B)
+                status = _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+                              c_handles, c_fv, c_fc, qm, vm, qd, vd, ad, tau, Kp, Kv)  # fmt: skip
+                if status != CHUNK_END:
+                    st[0], st[1], st[2], st[3] = k, row, cur, 0
+                    return status
+            if disturbed:
+                x = np.empty((B, n))
+                one = D.shape[1] == 1
+                for b in range(B):
+                    for j in range(n):
+                        x[b, j] = tau[b, j] + D[k, 0 if one else b, j]
+                x = sign_friction(p_fv, p_fc, v, x, -1.0)
+            else:
+                x = sign_friction(p_fv, p_fc, v, tau, -1.0)
+            _aba_rows(fns[1], p_handles, q, v, x, world, a)
+            bq[row] = q
+            bv[row] = v
+            ba[row] = a
+            btau[row] = tau
+            bkp[row] = Kp
+            bkv[row] = Kv
+            if row == C or k == N:
+                st[0], st[1], st[2], st[3] = k, row, cur, 1
+                return CHUNK_END
+        euler_first = 0
+        ok = euler_step(q, v, a, dt, lim, qn, vn)
+        if not ok:
+            st[0], st[1], st[2], st[3] = k, row, cur, 0
+            return NOT_FINITE_OR_LIMIT
+        if any_frozen:
+            for b in range(B):
+                if frozen[b]:
+                    for j in range(n):
+                        qn[b, j] = q[b, j]
+                        vn[b, j] = 0.0
+        q[:] = qn
+        v[:] = vn
+        k += 1
+        row += 1
