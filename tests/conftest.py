@@ -13,6 +13,30 @@ matplotlib.use("Agg")
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
+def pytest_sessionstart(session):
+    """Build the native library of the compiled step once (about a minute the first time).
+
+    Without a C++ compiler the tests that need it skip, except in CI, where that is an error.
+    """
+    from puma_fuzzy.model import native
+
+    try:
+        native.build()
+    except native.NativeBuildError:
+        if IN_CI:
+            raise
+
+
+@pytest.fixture(scope="session")
+def native_lib():
+    """The native library, or skip (never in CI: see pytest_sessionstart)."""
+    from puma_fuzzy.model import native
+
+    if not native.available():
+        pytest.skip(native.status())
+    return native.library()
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
