@@ -162,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, help="seed of plants, noise and sampler (default 0)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress output")
 
+    p = sub.add_parser(
+        "build-native",
+        help="build the compiled step's library (Pinocchio's C++ RNEA/ABA; once, about a "
+        "minute with g++), or say why it cannot be built",
+    )
+    p.add_argument("--force", action="store_true", help="rebuild even if it is built")
+
     p = sub.add_parser("animate", help="write a saved result as a standalone meshcat HTML page")
     p.add_argument("result", help="result file (.npz) from `puma-fuzzy simulate`")
     p.add_argument("--html", required=True, help="output HTML file")
@@ -370,6 +377,14 @@ def _cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_build_native(args: argparse.Namespace) -> int:
+    from .model import native
+
+    path = native.build(force=args.force, quiet=False)
+    print(f"native step: {path}")
+    return 0
+
+
 def _cmd_animate(args: argparse.Namespace) -> int:
     from .results.result import SimulationResult
 
@@ -400,6 +415,7 @@ _COMMANDS = {
     "simulate": _cmd_simulate,
     "compare": _cmd_compare,
     "study": _cmd_study,
+    "build-native": _cmd_build_native,
     "animate": _cmd_animate,
 }
 
