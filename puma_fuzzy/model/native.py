@@ -204,6 +204,8 @@ def library() -> ctypes.CDLL | None:
         lib.pfs_free.argtypes = [vp]
         lib.pfs_nv.restype = ctypes.c_int
         lib.pfs_nv.argtypes = [vp]
+        lib.pfs_share_data.restype = ctypes.c_int
+        lib.pfs_share_data.argtypes = [vp, vp]
         lib.pfs_rnea.argtypes = [vp] * 5
         lib.pfs_aba.argtypes = [vp] * 5 + [ctypes.c_int]
         _LOADED["rnea"] = ctypes.cast(lib.pfs_rnea, vp).value
@@ -295,6 +297,10 @@ class NativeModel:
         self.handle = int(handle)
         self.nv = int(model.nv)
 
+    def share_data(self, other: NativeModel) -> bool:
+        """Use ``other``'s Pinocchio Data from now on (same joints); tell whether it could."""
+        return bool(self._lib.pfs_share_data(self.handle, other.handle))
+
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """M(q) a + C(q, v) v + G(q), N m, for one state (n,) (a check of the library)."""
         out = np.empty(self.nv)
@@ -339,13 +345,21 @@ class NativeRows:
 
     @classmethod
     def of(cls, models: list[pin.Model], Fv: np.ndarray, Fc: np.ndarray, world: bool) -> NativeRows:
-        """One native model per distinct pin.Model (repeated models share one)."""
+        """One native model per distinct pin.Model (repeated models share one).
+
+        The models share one Pinocchio Data where their joints agree (a batch of one arm):
+        the scratch of B rows stays in cache.
+        """
         seen: dict[int, NativeModel] = {}
         built = []
         for m in models:
             if id(m) not in seen:
                 seen[id(m)] = NativeModel(m)
             built.append(seen[id(m)])
+        first = built[0]
+        for b in seen.values():
+            if b is not first:
+                b.share_data(first)
         n = built[0].nv
         return cls(
             np.array([b.handle for b in built], dtype=np.int64),

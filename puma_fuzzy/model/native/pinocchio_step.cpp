@@ -10,6 +10,7 @@
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 
+#include <memory>
 #include <new>
 #include <string>
 
@@ -62,13 +63,15 @@ namespace
   typedef pin::DataTpl<double, 0, pin::JointCollectionOneDofTpl> Data;
   typedef pin::JointModelTpl<double, 0, pin::JointCollectionOneDofTpl> JointModel;
 
+  // RNEA and ABA overwrite every Data field they read, so the models of one arm (the rows of
+  // a batch, each with its own inertias) can share one Data: one scratch in cache, not B.
   struct Handle
   {
     Model model;
-    Data data;
+    std::shared_ptr<Data> data;
     explicit Handle(const Model & m)
     : model(m)
-    , data(m)
+    , data(std::make_shared<Data>(m))
     {
     }
   };
@@ -155,15 +158,30 @@ int pfs_nv(void * h)
   return static_cast<Handle *>(h)->model.nv;
 }
 
+// Let h use the Data of `from` (same joints, same parents: checked here; returns 0 if not).
+int pfs_share_data(void * h, void * from)
+{
+  Handle & a = *static_cast<Handle *>(h);
+  const Handle & b = *static_cast<Handle *>(from);
+  if (a.model.njoints != b.model.njoints || a.model.nv != b.model.nv || a.model.parents != b.model.parents)
+    return 0;
+  for (int j = 1; j < a.model.njoints; ++j)
+    if (a.model.joints[(std::size_t)j].shortname() != b.model.joints[(std::size_t)j].shortname())
+      return 0;
+  a.data = b.data;
+  return 1;
+}
+
 // out = rnea(q, v, a) = M(q) a + C(q, v) v + G(q) (+ armature a), N m.
 void pfs_rnea(void * hp, const double * q, const double * v, const double * a, double * out)
 {
   Handle & h = *static_cast<Handle *>(hp);
   const int n = h.model.nv;
+  Data & data = *h.data;
   pin::rnea(
-    h.model, h.data, Eigen::Map<const Eigen::VectorXd>(q, n),
+    h.model, data, Eigen::Map<const Eigen::VectorXd>(q, n),
     Eigen::Map<const Eigen::VectorXd>(v, n), Eigen::Map<const Eigen::VectorXd>(a, n));
-  Eigen::Map<Eigen::VectorXd>(out, n) = h.data.tau;
+  Eigen::Map<Eigen::VectorXd>(out, n) = data.tau;
 }
 
 // out = aba(q, v, tau) = M(q)^-1 (tau - C(q, v) v - G(q)), rad/s^2; world != 0: WORLD convention.
@@ -172,11 +190,12 @@ void pfs_aba(
 {
   Handle & h = *static_cast<Handle *>(hp);
   const int n = h.model.nv;
+  Data & data = *h.data;
   pin::aba(
-    h.model, h.data, Eigen::Map<const Eigen::VectorXd>(q, n),
+    h.model, data, Eigen::Map<const Eigen::VectorXd>(q, n),
     Eigen::Map<const Eigen::VectorXd>(v, n), Eigen::Map<const Eigen::VectorXd>(tau, n),
     world ? pin::Convention::WORLD : pin::Convention::LOCAL);
-  Eigen::Map<Eigen::VectorXd>(out, n) = h.data.ddq;
+  Eigen::Map<Eigen::VectorXd>(out, n) = data.ddq;
 }
 
 } // extern "C"
