@@ -77,6 +77,13 @@ def _pd_command(q, v, qd, vd, ad, Kp, Kv):  # pragma: no cover - compiled
     The same IEEE operations, in the same order, as the numpy expression.
     """
     out = np.empty_like(q)
+    pd_command_into(q, v, qd, vd, ad, Kp, Kv, out)
+    return out
+
+
+@njit(cache=True)
+def pd_command_into(q, v, qd, vd, ad, Kp, Kv, out):  # pragma: no cover - compiled
+    """:func:`_pd_command` written into ``out`` (B, n)."""
     one_p = Kp.shape[0] == 1
     one_v = Kv.shape[0] == 1
     for b in range(q.shape[0]):
@@ -86,7 +93,6 @@ def _pd_command(q, v, qd, vd, ad, Kp, Kv):  # pragma: no cover - compiled
             out[b, j] = (
                 ad[b, j] + Kv[rv, j] * (vd[b, j] - v[b, j]) + Kp[rp, j] * (qd[b, j] - q[b, j])
             )
-    return out
 
 
 def scheduler_gain_bounds(scheduler: Any, n: int) -> tuple[np.ndarray, np.ndarray]:

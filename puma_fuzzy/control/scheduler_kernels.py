@@ -117,12 +117,17 @@ def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
     Same floating-point operations, in the same order, as the numpy law
     ``(ad + Kv * ed) + Kp * e``. Returns -1, or 4 * (flat index) + status on a bad input.
     """
-    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
     N = q.size
     e = (qd - q).reshape(N)
     ed = (vd - v).reshape(N)
-    adf = np.ascontiguousarray(ad).reshape(N)
-    o = out.reshape(3 * N)
+    return command_into(Fa, Ia, e, ed, np.ascontiguousarray(ad).reshape(N), out.reshape(3 * N))
+
+
+@njit(cache=True, error_model="numpy")
+def command_into(Fa, Ia, e, ed, adf, o):
+    """:func:`command_serial` on flat errors e = qd - q, ed = vd - v, adf (N,) into o (3 N,)."""
+    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
+    N = e.size
     a = o[:N]
     Kp = o[N : 2 * N]
     Kv = o[2 * N :]

@@ -18,7 +18,7 @@ from numba import njit
 
 from ..errors import ConfigurationError
 
-__all__ = ["FRICTION_MODELS", "JointFriction", "sign_friction"]
+__all__ = ["FRICTION_MODELS", "JointFriction", "sign_friction", "sign_friction_into"]
 
 FRICTION_MODELS = ("sign", "tanh")
 
@@ -90,6 +90,13 @@ def sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
     With ``tau`` (B, n): tau + sign * F(v) instead (sign = +1 or -1).
     """
     out = np.empty_like(v)
+    sign_friction_into(fv, fc, v, tau, sign, out)
+    return out
+
+
+@njit(cache=True)
+def sign_friction_into(fv, fc, v, tau, sign, out):  # pragma: no cover - compiled
+    """:func:`sign_friction` written into ``out`` (B, n) (which may be ``tau`` itself)."""
     fv2 = fv.reshape(-1, v.shape[1])
     fc2 = fc.reshape(-1, v.shape[1])
     shared = fv2.shape[0] == 1
@@ -100,4 +107,3 @@ def sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
             s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
             f = fv2[r, j] * x + fc2[r, j] * s
             out[b, j] = f if tau is None else (tau[b, j] + f if sign > 0 else tau[b, j] - f)
-    return out

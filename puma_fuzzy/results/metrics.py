@@ -203,7 +203,8 @@ class MetricsAccumulator:
     """Full-rate metrics of :func:`~puma_fuzzy.metrics.compute_metrics`, fed chunk by chunk.
 
     Chunks overlap by one sample (the last of one is the first of the next); integrals use the
-    trapezoid rule on the actual grid, so the sum over chunks is the integral over the run.
+    trapezoid rule on the actual grid, summed interval by interval in time order, so the result
+    is the same (bit for bit) whatever the chunks.
     """
 
     def __init__(self, B: int, n: int, band: np.ndarray, transient: float, t0: float):
@@ -223,8 +224,7 @@ class MetricsAccumulator:
     def update(self, t: np.ndarray, e: np.ndarray, tau: np.ndarray, first: bool) -> None:
         """Add samples t (C,), e and tau (C, B, n); the first sample repeats the last one fed.
 
-        One compiled call (:func:`_accumulate`): the same sums, in the same order, as the
-        numpy expressions in its docstring.
+        One compiled call (:func:`_accumulate`); the sums do not depend on the chunking.
         """
         t = np.ascontiguousarray(t, dtype=np.float64)
         e = np.ascontiguousarray(e, dtype=np.float64)
@@ -281,14 +281,12 @@ def _accumulate(t, e, tau, band, transient, e2, ae, tae, tau2, tv, e2a, emax, em
                 found, k_t0, k_t1, m0, m1):  # fmt: skip  # pragma: no cover - compiled
     """Add a chunk t (C,), e, tau (C, B, n) to the sums; return the first index after transient.
 
-    (-1: none.)
-
-    With the trapezoid weights w_0 = h_0/2, w_k = (h_{k-1} + h_k)/2, w_last = h_last/2
-    (h = diff(t)), it adds, summing over k in order (numpy's reduction over axis 0):
-    e2 += sum w (e e), ae += sum w |e|, tae += sum (w t) |e|, tau2 += sum w (tau tau),
-    tv += sum |tau_{k+1} - tau_k|, e2a += np.trapezoid(e[i0:]**2, t[i0:]); the maxima of |e|,
-    |e| after the transient and |tau| (NaN propagates); and the last sample 0..C-2 outside
-    the band (settling).
+    (-1: none.) Every integral is a running sum over the intervals of the run, in time order,
+    each interval adding its trapezoid h (f_k + f_{k+1}) / 2 (h = t_{k+1} - t_k):
+    e2 += h (e_k^2 + e_{k+1}^2) / 2, ae with |e|, tae with t |e|, tau2 with tau^2, e2a with e^2
+    over the intervals that start after the transient, tv += |tau_{k+1} - tau_k|. So the sums
+    do not depend on where the chunks begin and end. Also the maxima of |e|, |e| after the
+    transient and |tau| (NaN propagates) and the last sample 0..C-2 outside the band.
     """
     C, B, n = e.shape
     i0 = -1
@@ -296,44 +294,31 @@ def _accumulate(t, e, tau, band, transient, e2, ae, tae, tau2, tv, e2a, emax, em
         if t[k] >= transient:
             i0 = k
             break
-    w = np.empty(C)
-    if C >= 2:
-        w[0] = (t[1] - t[0]) / 2
-        w[C - 1] = (t[C - 1] - t[C - 2]) / 2
-        for k in range(1, C - 1):
-            w[k] = ((t[k] - t[k - 1]) + (t[k + 1] - t[k])) / 2
     for b in range(B):
         for j in range(n):
-            if C >= 2:
-                x = e[0, b, j]
-                y = tau[0, b, j]
-                s_e2 = w[0] * (x * x)
-                s_ae = w[0] * abs(x)
-                s_tae = (w[0] * t[0]) * abs(x)
-                s_tau2 = w[0] * (y * y)
-                s_tv = abs(tau[1, b, j] - y)
-                for k in range(1, C):
-                    x = e[k, b, j]
-                    y = tau[k, b, j]
-                    s_e2 += w[k] * (x * x)
-                    s_ae += w[k] * abs(x)
-                    s_tae += (w[k] * t[k]) * abs(x)
-                    s_tau2 += w[k] * (y * y)
-                    if k < C - 1:
-                        s_tv += abs(tau[k + 1, b, j] - y)
-                e2[b, j] += s_e2
-                ae[b, j] += s_ae
-                tae[b, j] += s_tae
-                tau2[b, j] += s_tau2
-                tv[b, j] += s_tv
-                for k in range(C - 2, -1, -1):
-                    if abs(e[k, b, j]) > band[j]:
-                        found[b, j] = True
-                        k_t0[b, j] = t[k]
-                        k_t1[b, j] = t[k + 1]
-                        m0[b, j] = abs(e[k, b, j])
-                        m1[b, j] = abs(e[k + 1, b, j])
-                        break
+            s_e2, s_ae, s_tae = e2[b, j], ae[b, j], tae[b, j]
+            s_tau2, s_tv, s_e2a = tau2[b, j], tv[b, j], e2a[b, j]
+            for k in range(C - 1):
+                h = t[k + 1] - t[k]
+                x, z = e[k, b, j], e[k + 1, b, j]
+                y, w = tau[k, b, j], tau[k + 1, b, j]
+                s_e2 += (h * (x * x + z * z)) / 2.0
+                s_ae += (h * (abs(x) + abs(z))) / 2.0
+                s_tae += (h * (t[k] * abs(x) + t[k + 1] * abs(z))) / 2.0
+                s_tau2 += (h * (y * y + w * w)) / 2.0
+                s_tv += abs(w - y)
+                if i0 >= 0 and k >= i0:
+                    s_e2a += (h * (x * x + z * z)) / 2.0
+            e2[b, j], ae[b, j], tae[b, j] = s_e2, s_ae, s_tae
+            tau2[b, j], tv[b, j], e2a[b, j] = s_tau2, s_tv, s_e2a
+            for k in range(C - 2, -1, -1):
+                if abs(e[k, b, j]) > band[j]:
+                    found[b, j] = True
+                    k_t0[b, j] = t[k]
+                    k_t1[b, j] = t[k + 1]
+                    m0[b, j] = abs(e[k, b, j])
+                    m1[b, j] = abs(e[k + 1, b, j])
+                    break
             me = abs(e[0, b, j])
             mt = abs(tau[0, b, j])
             for k in range(1, C):
@@ -346,15 +331,6 @@ def _accumulate(t, e, tau, band, transient, e2, ae, tae, tau2, tv, e2a, emax, em
             emax[b, j] = _max_nan(emax[b, j], me)
             taumax[b, j] = _max_nan(taumax[b, j], mt)
             if i0 >= 0:
-                if C - i0 >= 2:
-                    x = e[i0, b, j]
-                    z = e[i0 + 1, b, j]
-                    s = ((t[i0 + 1] - t[i0]) * (z * z + x * x)) / 2.0
-                    for k in range(i0 + 1, C - 1):
-                        x = e[k, b, j]
-                        z = e[k + 1, b, j]
-                        s += ((t[k + 1] - t[k]) * (z * z + x * x)) / 2.0
-                    e2a[b, j] += s
                 ma = abs(e[i0, b, j])
                 for k in range(i0 + 1, C):
                     x = abs(e[k, b, j])

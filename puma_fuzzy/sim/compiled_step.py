@@ -7,8 +7,8 @@ Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.nat
 
 1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` and the
    controller's compiled law (:class:`~puma_fuzzy.contracts.CompiledLaw`): the same numba
-   kernels the Python controllers call (``command_serial`` for the fuzzy gains and
-   ``a_cmd``, ``_pd_command`` for fixed gains), then RNEA on the controller's model and its
+   kernels the Python controllers call (``command_into`` for the fuzzy gains and
+   ``a_cmd``, ``pd_command_into`` for fixed gains), then RNEA on the controller's model and its
    friction, then the torque limit;
 2. the plant: :math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau + \tau_{ext} - F(\dot q))`;
 3. the log row, then semi-implicit Euler (``euler_step``, the Python loop's kernel) and the
@@ -33,10 +33,10 @@ import numpy as np
 from numba import njit
 
 from ..contracts import LAW_CTC
-from ..control.controllers import _pd_command
-from ..control.scheduler_kernels import command_serial
+from ..control.controllers import pd_command_into
+from ..control.scheduler_kernels import command_into
 from ..model import native
-from ..model.friction import sign_friction
+from ..model.friction import sign_friction_into
 from .integrators import euler_step
 
 __all__ = ["CompiledPlan", "advance", "plan"]
@@ -99,10 +99,9 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
 
 
 @njit(cache=True)
-def _rnea_rows(fn, handles, q, v, a):  # pragma: no cover - compiled
-    """RNEA of row b on model handles[b] (or handles[0] for all rows), (B, n) -> (B, n)."""
+def _rnea_rows(fn, handles, q, v, a, out):  # pragma: no cover - compiled
+    """RNEA of row b on model handles[b] (or handles[0] for all rows) into out (B, n)."""
     B, n = q.shape
-    out = np.empty((B, n))
     one = handles.shape[0] == 1
     step = n * 8
     for b in range(B):
@@ -112,7 +111,6 @@ def _rnea_rows(fn, handles, q, v, a):  # pragma: no cover - compiled
             fn, h, q.ctypes.data + off, v.ctypes.data + off, a.ctypes.data + off,
             out.ctypes.data + off,
         )  # fmt: skip
-    return out
 
 
 @njit(cache=True)
@@ -131,51 +129,56 @@ def _aba_rows(fn, handles, q, v, tau, world, out):  # pragma: no cover - compile
 
 
 @njit(cache=True)
-def _rows_of(X, i, B):  # pragma: no cover - compiled
-    """Row i of a (G, n) grid repeated for B rows (a contiguous (B, n) copy)."""
-    n = X.shape[1]
-    out = np.empty((B, n))
-    for b in range(B):
-        for j in range(n):
+def _rows_into(X, i, out):  # pragma: no cover - compiled
+    """Row i of a (G, n) grid into every row of out (B, n)."""
+    for b in range(out.shape[0]):
+        for j in range(out.shape[1]):
             out[b, j] = X[i, j]
-    return out
 
 
 @njit(cache=True)
 def _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv, c_fc,
-         qm, vm, qd, vd, ad, tau, Kp, Kv):  # fmt: skip
-    """Write the controller's torque into tau and its gains into Kp, Kv ((B, n)); status."""
+         qm, vm, qd, vd, ad, tau, Kp, Kv, w):  # fmt: skip
+    """Write the controller's torque into tau and its gains into Kp, Kv ((B, n)); status.
+
+    w: work arrays (7, B, n): a_cmd, Kp, Kv (the fused fuzzy kernel's output, in this
+    order), e, e', the torque before the limit, zeros.
+    """
     B, n = qm.shape
     rp = Kp_fix.shape[0] == 1
     rv = Kv_fix.shape[0] == 1
+    a_cmd, e, ed, t, z = w[0], w[3], w[4], w[5], w[6]
     if kind == LAW_CTC:
         if scheduled:
-            out = np.empty((3, B, n))
-            if command_serial(Fa, Ia, qm, vm, qd, vd, ad, out) >= 0:
+            for b in range(B):
+                for j in range(n):
+                    e[b, j] = qd[b, j] - qm[b, j]
+                    ed[b, j] = vd[b, j] - vm[b, j]
+            N = B * n
+            out = w[:3].reshape(3 * N)
+            if command_into(Fa, Ia, e.reshape(N), ed.reshape(N), ad.reshape(N), out) >= 0:
                 return LAW_ERROR
-            a_cmd = out[0]
-            Kp[:] = out[1]
-            Kv[:] = out[2]
+            Kp[:] = w[1]
+            Kv[:] = w[2]
         else:
-            a_cmd = _pd_command(qm, vm, qd, vd, ad, Kp_fix, Kv_fix)
+            pd_command_into(qm, vm, qd, vd, ad, Kp_fix, Kv_fix, a_cmd)
             for b in range(B):
                 for j in range(n):
                     Kp[b, j] = Kp_fix[0 if rp else b, j]
                     Kv[b, j] = Kv_fix[0 if rv else b, j]
-        t = _rnea_rows(fns[0], c_handles, qm, vm, np.ascontiguousarray(a_cmd))
+        _rnea_rows(fns[0], c_handles, qm, vm, a_cmd, t)
     else:  # LAW_PD_GRAVITY: Kp e + Kv e' + G(q)
-        z = np.zeros((B, n))
-        g = _rnea_rows(fns[0], c_handles, qm, z, z)
-        t = np.empty((B, n))
+        z[:] = 0.0
+        _rnea_rows(fns[0], c_handles, qm, z, z, a_cmd)  # G(q)
         for b in range(B):
             for j in range(n):
                 kp = Kp_fix[0 if rp else b, j]
                 kv = Kv_fix[0 if rv else b, j]
-                t[b, j] = kp * (qd[b, j] - qm[b, j]) + kv * (vd[b, j] - vm[b, j]) + g[b, j]
+                t[b, j] = kp * (qd[b, j] - qm[b, j]) + kv * (vd[b, j] - vm[b, j]) + a_cmd[b, j]
                 Kp[b, j] = kp
                 Kv[b, j] = kv
     if fcomp:  # + F(v) of the controller's model
-        t = sign_friction(c_fv, c_fc, vm, t, 1.0)
+        sign_friction_into(c_fv, c_fc, vm, t, 1.0, t)
     for b in range(B):
         for j in range(n):
             x = t[b, j]
@@ -197,6 +200,11 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
     """
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     B, n = q.shape
+    ref = np.empty((3, B, n))  # q_d, v_d, a_d of the step, one row per plant
+    meas = np.empty((2, B, n))  # the measured q, v
+    work = np.empty((7, B, n))
+    x = np.empty((B, n))
+    one = D.shape[1] == 1
     while True:
         if euler_first == 0:
             if k % hold == 0:
@@ -204,29 +212,30 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                     if cur >= Nq.shape[0]:
                         st[0], st[1], st[2], st[3] = k, row, cur, 0
                         return NEED_NOISE
-                    qm = q + Nq[cur]
-                    vm = v + Nv[cur]
+                    for b in range(B):
+                        for j in range(n):
+                            meas[0, b, j] = q[b, j] + Nq[cur, b, j]
+                            meas[1, b, j] = v[b, j] + Nv[cur, b, j]
                     cur += 1
                 else:
-                    qm = q
-                    vm = v
-                qd = _rows_of(Qd, k, B)
-                vd = _rows_of(Vd, k, B)
-                ad = _rows_of(Ad, k, B)
+                    meas[0] = q
+                    meas[1] = v
+                _rows_into(Qd, k, ref[0])
+                _rows_into(Vd, k, ref[1])
+                _rows_into(Ad, k, ref[2])
                 status = _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
-                              c_handles, c_fv, c_fc, qm, vm, qd, vd, ad, tau, Kp, Kv)  # fmt: skip
+                              c_handles, c_fv, c_fc, meas[0], meas[1], ref[0], ref[1], ref[2],
+                              tau, Kp, Kv, work)  # fmt: skip
                 if status != CHUNK_END:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return status
             if disturbed:
-                x = np.empty((B, n))
-                one = D.shape[1] == 1
                 for b in range(B):
                     for j in range(n):
                         x[b, j] = tau[b, j] + D[k, 0 if one else b, j]
-                x = sign_friction(p_fv, p_fc, v, x, -1.0)
+                sign_friction_into(p_fv, p_fc, v, x, -1.0, x)
             else:
-                x = sign_friction(p_fv, p_fc, v, tau, -1.0)
+                sign_friction_into(p_fv, p_fc, v, tau, -1.0, x)
             _aba_rows(fns[1], p_handles, q, v, x, world, a)
             bq[row] = q
             bv[row] = v

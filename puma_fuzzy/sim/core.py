@@ -23,7 +23,8 @@ torque; the RK4 stages of continuous control quantise their state only.
 
 Row k of the log is self-consistent: tau[k] is the torque applied at (q[k], v[k]) (with a
 delay, the previous update's command) and a[k] its acceleration there. Metrics
-are accumulated at the full rate, in chunks of :data:`CHUNK` steps, whatever is logged.
+are accumulated at the full rate, in chunks of :func:`chunk_steps` steps, whatever is logged
+(the metrics do not depend on the chunk length).
 Divergence (a |q| or |v| at or beyond the limit, or non-finite) either stops the run
 (``"raise"``) or freezes that plant at its last good position, at rest (``"flag"``).
 """
@@ -40,9 +41,15 @@ from ..results.metrics import MetricsAccumulator
 from . import compiled_step as cs
 from .integrators import euler_step, inside
 
-__all__ = ["CHUNK", "Loop", "run_loop"]
+__all__ = ["CHUNK", "Loop", "chunk_steps", "run_loop"]
 
-CHUNK = 100  # steps per chunk: metrics reduction, log copy, progress, Ctrl-C checks
+CHUNK = 100  # fewest steps per chunk: metrics reduction, log copy, progress, Ctrl-C checks
+CHUNK_ROWS = 200_000  # steps x rows per chunk at most: 6 signal buffers of about 5 MB each
+
+
+def chunk_steps(B: int) -> int:
+    """Return the steps per chunk for B rows: 1000 for small batches, down to :data:`CHUNK`."""
+    return max(CHUNK, min(1000, CHUNK_ROWS // max(B, 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,7 +144,7 @@ def run_loop(
     one = B == 1
     disturbed = bool(D.any())  # no disturbance: skip the addition (tau + 0 is tau)
     log_idx = loop.log_idx
-    C = CHUNK
+    C = chunk_steps(B)
     buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
     bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
@@ -349,7 +356,7 @@ def _run_compiled(
     flag are the Python loop's; the steps in between are one kernel call.
     """
     B, n = q.shape
-    N, C, hold = loop.N, CHUNK, loop.hold
+    N, C, hold = loop.N, chunk_steps(B), loop.hold
     D = loop.D if loop.D.ndim == 3 else loop.D[:, None, :]
     disturbed = bool(D.any())
     noise = loop.noise
