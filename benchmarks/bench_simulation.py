@@ -125,19 +125,23 @@ def _controller(robot, gains: str):
 
 
 # ---------------------------------------------------------------------------- cases (in a child)
-def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dict:
+def case_single(
+    kind: str, integrator: str, t_final: float, repeats: int, engine: str = "auto"
+) -> dict:
     robot = pf.load_puma()
     ctrl = _controller(robot, kind)
-    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, integrator=integrator, progress=False)  # warm
+    opts = dict(integrator=integrator, progress=False, engine=engine)
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, **opts)  # warm
     times = []
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), _cpu()
-        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, integrator=integrator, progress=False)
+        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, **opts)
         times.append((time.perf_counter() - t0, _cpu() - c0))
     steps = r.n_samples - 1
     wall, cpu = min(times)
     return {
-        "case": f"single_{kind}_{integrator}",
+        "case": f"single_{kind}_{integrator}" + ("" if engine == "auto" else f"_{engine}"),
+        "engine": r.meta.get("engine"),
         "steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / wall,
@@ -266,6 +270,7 @@ def case_batch(
     integrator: str = "euler",
     noise: bool = False,
     workers: int | None = None,
+    engine: str = "auto",
 ) -> dict:
     nominal, plants = _plants(B)
     ctrl = _controller(nominal, gains)
@@ -276,7 +281,7 @@ def case_batch(
     }[log]
     if noise:
         kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
-    opts = dict(integrator=integrator, progress=False, workers=workers)
+    opts = dict(integrator=integrator, progress=False, workers=workers, engine=engine)
     pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
     t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
@@ -284,6 +289,7 @@ def case_batch(
     steps = res.n_steps
     name = f"batch{B}_{gains}" + ("" if integrator == "euler" else f"_{integrator}")
     name += ("_noise" if noise else "") + f"_{log}" + ("" if workers is None else f"_w{workers}")
+    name += "" if engine == "auto" else f"_{engine}"
     out = {
         "case": name,
         "plants": B,
@@ -295,6 +301,7 @@ def case_batch(
         "log_mb": res.memory_bytes() / 1e6,
         "workers": res.meta["workers"],
         "method": res.meta["method"],
+        "engine": res.meta.get("engine"),
         "diverged": int(np.count_nonzero(res.diverged)),
         "median_rms_error_deg": float(np.degrees(np.median(res.metrics["rms_error"]))),
     }
@@ -501,6 +508,12 @@ def main() -> int:
         return 0
 
     quick = args.quick
+    from puma_fuzzy.model import native
+
+    try:
+        print(f"native library: {native.build(quiet=False)}")
+    except native.NativeBuildError as exc:
+        print(f"native library not built ({exc}); every case runs the Python loop")
     t_single = 2.0 if quick else 10.0
     B = 200 if quick else 1000
     t_batch = 2.0 if quick else 10.0  # the headline batch (Euler, fuzzy)
@@ -535,6 +548,17 @@ def main() -> int:
             lambda: _child("single", kind="fixed", integrator="euler", t_final=ts, repeats=rep),
         ),
         (
+            "fuzzy_python",
+            lambda: _child(
+                "single",
+                kind="fuzzy",
+                integrator="euler",
+                t_final=ts,
+                repeats=rep,
+                engine="python",
+            ),
+        ),
+        (
             "mujoco",
             lambda: _child("mujoco", gains="fuzzy", variant="step12", t_final=ts, repeats=rep),
         ),
@@ -553,6 +577,7 @@ def main() -> int:
     ratios["fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_s")
     ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
+    ratios["compiled_vs_python"] = _ratio(runs, "fuzzy", "fuzzy_python", "steps_per_s")
     # the same on CPU time (less sensitive to other processes taking the cores)
     ratios["cpu_fuzzy_over_fixed_time"] = _ratio(
         runs, "fuzzy", "fixed", "steps_per_cpu_s", invert=True
@@ -599,6 +624,7 @@ def main() -> int:
     )
     bspecs = [
         ("fuzzy", lambda: _child("batch", B=B, t_final=t_batch)),
+        ("fuzzy_python", lambda: _child("batch", B=B, t_final=t_batch, engine="python")),
         ("fixed", lambda: _child("batch", B=B, t_final=t_var, gains="fixed")),
         ("fuzzy_rk4", lambda: _child("batch", B=B, t_final=t_rk4, integrator="rk4")),
         ("fuzzy_noise", lambda: _child("batch", B=B, t_final=t_var, noise=True)),
@@ -627,6 +653,12 @@ def main() -> int:
         (f"B={b}", lambda b=b: _child("batch", B=b, t_final=t_small, workers=1))
         for b in (24, 96, 192)
     ]
+    sspecs.append(
+        (
+            "B=192 python",
+            lambda: _child("batch", B=192, t_final=t_small, workers=1, engine="python"),
+        )
+    )
     sruns = _rounds(sspecs, small_rounds, "plant_steps_per_s")
     small = {label: _median(x, "plant_steps_per_s") for label, x in sruns.items()}
     for med in small.values():
@@ -676,6 +708,8 @@ def main() -> int:
     sps, psps, n0 = "steps_per_s", "plant_steps_per_s", "{:,.0f}"
     verdict("single fuzzy CTC, Euler, steps/s", single["fuzzy"].get(sps), TARGET_SINGLE, n0)
     verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
+    verdict("  single fuzzy, Python loop, steps/s", single["fuzzy_python"].get(sps), None, n0)
+    verdict("  compiled step / Python loop (x)", ratios["compiled_vs_python"], None, "{:.2f}")
     verdict(
         "  fuzzy time / fixed-gain time",
         ratios["fuzzy_over_fixed_time"],
@@ -712,6 +746,7 @@ def main() -> int:
     verdict(
         f"batch {B} plants, fuzzy Euler, plant-steps/s", batch["fuzzy"].get(psps), TARGET_BATCH, n0
     )
+    verdict("  the same, Python loop", batch["fuzzy_python"].get(psps), None, n0)
     verdict("  fixed gains", batch["fixed"].get(psps), None, n0)
     verdict("  fuzzy RK4", batch["fuzzy_rk4"].get(psps), None, n0)
     verdict("  fuzzy with measurement noise", batch["fuzzy_noise"].get(psps), None, n0)
