@@ -240,13 +240,13 @@ def function_addresses() -> tuple[int, int]:
 
 
 def unsupported_reason(model: pin.Model) -> str | None:
-    """Why the native library cannot hold ``model`` (None when it can)."""
-    if model.nq != model.nv:
-        return f"nq = {model.nq} != nv = {model.nv} (a joint with a non-Euclidean configuration)"
+    """Why the native library cannot hold ``model`` (None when it can); names the first joint."""
     for j in range(1, model.njoints):
         kind = model.joints[j].shortname()
         if kind not in JOINT_CODES:
             return f"joint {model.names[j]!r} is a {kind} (native step: revolute or prismatic only)"
+    if model.nq != model.nv:  # pragma: no cover - every joint held has nq = nv = 1
+        return f"nq = {model.nq} != nv = {model.nv} (a joint with a non-Euclidean configuration)"
     return None
 
 
