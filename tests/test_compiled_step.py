@@ -686,7 +686,7 @@ class DampedSliding(pf.Controller):
         return 400.0 * (q_d - q) + 40.0 * (v_d - v) + model.gravity(q)
 
 
-NO_LAW = "has no compiled law (it runs its torque())"
+NO_LAW = "gives no compiled law (the Python loop runs it)"
 CTC_NO_LAW = f"ComputedTorqueController {NO_LAW}"
 STACKED = "controller model: method='{}' asks for the stacked Pinocchio models"
 
@@ -809,10 +809,8 @@ def test_a_subclass_that_overrides_the_law_runs_its_override(puma, plants, cls, 
     else:
         mine = cls(puma, Kp=base.Kp, Kv=base.Kv, torque_limit=TIGHT)
     res = pf.simulate(plants[2], mine, "paper", T_FINAL, DT, **QUIET)
-    assert (
-        res.meta["engine"] == f"python ({cls.__name__} has no compiled law (it runs its torque()))"
-    )
-    with pytest.raises(ConfigurationError, match=f"{cls.__name__} has no compiled law"):
+    assert res.meta["engine"] == f"python ({cls.__name__} {NO_LAW})"
+    with pytest.raises(ConfigurationError, match=f"{cls.__name__} gives no compiled law"):
         pf.simulate(plants[2], mine, "paper", T_FINAL, DT, engine="compiled", **QUIET)
     # every logged torque is the override's law at the logged state (the base evaluated there)
     for k in range(0, res.t.size, 17):

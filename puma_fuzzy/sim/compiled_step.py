@@ -74,7 +74,7 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         return "the compiled step has no sensor model (sensor=...)"
     law = loop.controller.compiled_law()
     if law is None:
-        return f"{type(loop.controller).__name__} has no compiled law (it runs its torque())"
+        return f"{type(loop.controller).__name__} gives no compiled law (the Python loop runs it)"
     ctrl_rows = loop.controller.model.native_rows()
     if isinstance(ctrl_rows, str):
         return f"controller model: {ctrl_rows}"
