@@ -53,8 +53,16 @@ def _system_output(F, I, inputs, tabulated, xe, xd, x, mu, W, cand, agg):
 
 @njit(cache=True, error_model="numpy")
 def _schedule_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
-    xp_, mup, Wp, candp, aggp = scratch(Ip)
-    xv_, muv, Wv, candv, aggv = scratch(Iv)
+    return schedule_range_with(
+        Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, scratch(Ip), scratch(Iv)
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, sv):
+    """Gains of samples start..stop-1 with the scratch arrays sp, sv of the two systems."""
+    xp_, mup, Wp, candp, aggp = sp
+    xv_, muv, Wv, candv, aggv = sv
     t = 6 * n
     kp_in = int(P[t])
     kv_in = int(P[t + 1])
@@ -127,11 +135,24 @@ def command_serial(Fa, Ia, q, v, qd, vd, ad, out):
 def command_into(Fa, Ia, e, ed, adf, o):
     """:func:`command_serial` on flat errors e = qd - q, ed = vd - v, adf (N,) into o (3 N,)."""
     Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
+    return command_with(Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), e, ed, adf, o)
+
+
+@njit(cache=True, error_model="numpy")
+def command_parts(Fa, Ia):
+    """Return the unpacked arrays and the scratch of :func:`command_with` (once per run)."""
+    Fp, Ip, Fv, Iv, P, n = _unpack(Fa, Ia)
+    return Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, adf, o):
+    """:func:`command_into` on unpacked arrays and given scratch (:func:`command_parts`)."""
     N = e.size
     a = o[:N]
     Kp = o[N : 2 * N]
     Kv = o[2 * N :]
-    st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, 0, N)
+    st, i = schedule_range_with(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, 0, N, sp, sv)
     if st != 0:
         return 4 * i + st
     for j in range(N):

@@ -7,7 +7,7 @@ Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.nat
 
 1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` and the
    controller's compiled law (:class:`~puma_fuzzy.contracts.CompiledLaw`): the same numba
-   kernels the Python controllers call (``command_into`` for the fuzzy gains and
+   kernels the Python controllers call (``command_with`` for the fuzzy gains and
    ``a_cmd``, ``pd_command_into`` for fixed gains), then RNEA on the controller's model and its
    friction, then the torque limit;
 2. the plant: :math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau + \tau_{ext} - F(\dot q))`;
@@ -34,7 +34,7 @@ from numba import njit
 
 from ..contracts import LAW_CTC
 from ..control.controllers import pd_command_into
-from ..control.scheduler_kernels import command_into
+from ..control.scheduler_kernels import command_parts, command_with
 from ..model import native
 from ..model.friction import sign_friction_into
 from .integrators import euler_step
@@ -51,8 +51,7 @@ class CompiledPlan:
 
     kind: int
     scheduled: bool
-    Fa: np.ndarray
-    Ia: np.ndarray
+    fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when fixed)
     Kp: np.ndarray  # (R, n) fixed gains
     Kv: np.ndarray
     friction_compensation: bool
@@ -86,8 +85,7 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
     return CompiledPlan(
         kind=law.kind,
         scheduled=law.fuzzy is not None,
-        Fa=np.zeros(1) if law.fuzzy is None else law.fuzzy[0],
-        Ia=np.zeros(1, np.int64) if law.fuzzy is None else law.fuzzy[1],
+        fuzzy=_placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy),
         Kp=np.ascontiguousarray(np.asarray(law.Kp, float).reshape(-1, n)),
         Kv=np.ascontiguousarray(np.asarray(law.Kv, float).reshape(-1, n)),
         friction_compensation=law.friction_compensation,
@@ -96,6 +94,13 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         plant=plant_rows,
         fns=np.array(native.function_addresses(), dtype=np.int64),
     )
+
+
+def _placeholder_parts() -> tuple:
+    """Arrays of the types of :func:`command_parts` for a law without a scheduler."""
+    f, i = np.zeros(1), np.zeros(1, np.int64)
+    scratch = (f, f, f, f, f)
+    return f, i, f, i, f, 0, scratch, scratch
 
 
 @njit(cache=True)
@@ -137,29 +142,26 @@ def _rows_into(X, i, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv, c_fc,
-         qm, vm, qd, vd, ad, tau, Kp, Kv, w):  # fmt: skip
-    """Write the controller's torque into tau and its gains into Kp, Kv ((B, n)); status.
+def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv, c_fc,
+         qm, vm, qd, vd, ad, tau, w):  # fmt: skip
+    """Write the controller's torque into tau and its gains into w[1], w[2] ((B, n)); status.
 
     w: work arrays (7, B, n): a_cmd, Kp, Kv (the fused fuzzy kernel's output, in this
-    order), e, e', the torque before the limit, zeros.
+    order), e, e', the torque before the limit, zeros; fl: flat views (e, e', a_d, w[:3]).
     """
     B, n = qm.shape
     rp = Kp_fix.shape[0] == 1
     rv = Kv_fix.shape[0] == 1
-    a_cmd, e, ed, t, z = w[0], w[3], w[4], w[5], w[6]
+    a_cmd, Kp, Kv, e, ed, t, z = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
     if kind == LAW_CTC:
         if scheduled:
             for b in range(B):
                 for j in range(n):
                     e[b, j] = qd[b, j] - qm[b, j]
                     ed[b, j] = vd[b, j] - vm[b, j]
-            N = B * n
-            out = w[:3].reshape(3 * N)
-            if command_into(Fa, Ia, e.reshape(N), ed.reshape(N), ad.reshape(N), out) >= 0:
+            Fp, Ip, Fv, Iv, P, nj, sp, sv = fz
+            if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, fl[0], fl[1], fl[2], fl[3]) >= 0:
                 return LAW_ERROR
-            Kp[:] = w[1]
-            Kv[:] = w[2]
         else:
             pd_command_into(qm, vm, qd, vd, ad, Kp_fix, Kv_fix, a_cmd)
             for b in range(B):
@@ -189,21 +191,24 @@ def _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
 
 @njit(cache=True)
 def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
-            kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+            kind, scheduled, fz, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
             c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world,
-            q, v, a, tau, Kp, Kv, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
+            q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
     """Run steps from st = [k, row, noise cursor, euler first, any frozen] until a stop.
 
     Returns CHUNK_END (row C or step N written; the Euler step of k is still to do),
     NOT_FINITE_OR_LIMIT (qn, vn of step k failed the test; nothing applied), NEED_NOISE (the
     drawn noise is used up; call again with more) or LAW_ERROR. ``st`` is updated in place.
+    w (7, B, n): the law's work arrays, kept between calls (w[1], w[2]: the gains held).
     """
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     B, n = q.shape
     ref = np.empty((3, B, n))  # q_d, v_d, a_d of the step, one row per plant
     meas = np.empty((2, B, n))  # the measured q, v
-    work = np.empty((7, B, n))
     x = np.empty((B, n))
+    Kp, Kv = w[1], w[2]
+    NB = B * n
+    fl = (w[3].reshape(NB), w[4].reshape(NB), ref[2].reshape(NB), w[:3].reshape(3 * NB))
     one = D.shape[1] == 1
     while True:
         if euler_first == 0:
@@ -223,9 +228,9 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 _rows_into(Qd, k, ref[0])
                 _rows_into(Vd, k, ref[1])
                 _rows_into(Ad, k, ref[2])
-                status = _law(kind, scheduled, Fa, Ia, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+                status = _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
                               c_handles, c_fv, c_fc, meas[0], meas[1], ref[0], ref[1], ref[2],
-                              tau, Kp, Kv, work)  # fmt: skip
+                              tau, w)  # fmt: skip
                 if status != CHUNK_END:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return status

@@ -364,8 +364,7 @@ def _run_compiled(
     Nq = Nv = np.zeros((1, B, n))
     a = np.empty((B, n))
     tau = np.zeros((B, n))
-    Kp = np.zeros((B, n))
-    Kv = np.zeros((B, n))
+    work = np.zeros((7, B, n))  # the law's work arrays; work[1], work[2]: the gains held
     qn = np.empty((B, n))
     vn = np.empty((B, n))
     bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
@@ -375,9 +374,9 @@ def _run_compiled(
     while True:
         code = cs.advance(
             state, N, C, hold, loop.dt, loop.limit, loop.Qd, loop.Vd, loop.Ad, D, disturbed,
-            noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.Fa, plan.Ia, plan.Kp,
+            noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.fuzzy, plan.Kp,
             plan.Kv, plan.friction_compensation, plan.tau_lim, plan.fns, c.handles, c.Fv, c.Fc,
-            p.handles, p.Fv, p.Fc, p.world, q, v, a, tau, Kp, Kv, qn, vn, bq, bv, ba, btau, bkp,
+            p.handles, p.Fv, p.Fc, p.world, q, v, a, tau, work, qn, vn, bq, bv, ba, btau, bkp,
             bkv, diverged,
         )  # fmt: skip
         k, row = int(state[0]), int(state[1])
