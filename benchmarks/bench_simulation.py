@@ -204,9 +204,9 @@ def case_profile(t_final: float) -> dict:
 def case_breakdown(t_final: float, reps: int = 20000) -> dict:
     """Microseconds per call of what one step of the single fuzzy run calls (B = 1 arrays).
 
-    The step itself is the wall time of ``simulate`` over its steps; what is left after the
-    controller and the plant is the loop: logging, the Euler update, the divergence check,
-    the chunked metrics.
+    The step itself is the wall time of ``simulate`` over its steps, in the Python loop and in
+    the compiled step; what the Python loop spends besides the controller and the plant is
+    logging, the Euler update, the divergence check, the chunked metrics.
     """
     import pinocchio as pin
 
@@ -237,19 +237,21 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         best = min(timeit_once(fn, reps) for _ in range(5))
         out["us"][name] = best * 1e6
     ctrl = pf.fuzzy_ctc(robot)
-    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
-    walls = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
-        walls.append(time.perf_counter() - t0)
-    step = min(walls) / (r.n_samples - 1) * 1e6
-    out["us"]["whole step of simulate (fuzzy CTC)"] = step
+    for engine in ("python", "compiled"):
+        pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False, engine=engine)
+        walls = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False, engine=engine)
+            walls.append(time.perf_counter() - t0)
+        out["us"][f"whole step of simulate, {engine} loop"] = min(walls) / (r.n_samples - 1) * 1e6
     us = out["us"]
     rest = (
-        step - us["fuzzy CTC: controller.command"] - us["plant: forward_dynamics (aba + friction)"]
+        us["whole step of simulate, python loop"]
+        - us["fuzzy CTC: controller.command"]
+        - us["plant: forward_dynamics (aba + friction)"]
     )
-    out["us"]["rest of the loop (log, Euler, checks, metrics)"] = rest
+    out["us"]["python loop: rest (log, Euler, checks, metrics)"] = rest
     return out
 
 
