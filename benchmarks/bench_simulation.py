@@ -236,6 +236,29 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         fn()
         best = min(timeit_once(fn, reps) for _ in range(5))
         out["us"][name] = best * 1e6
+    from puma_fuzzy.model import native
+
+    if native.available():  # the two Pinocchio calls of a step from compiled code
+        from numba import njit
+
+        from puma_fuzzy.sim.compiled_step import _aba_rows, _rnea_rows
+
+        @njit
+        def native_loop(N, fns, h, q, v, a, t, out):
+            for _ in range(N):
+                _rnea_rows(fns[0], h, q, v, a, t)
+                _aba_rows(fns[1], h, q, v, t, 0, out)
+
+        rows = RobotDynamics.shared(robot, convention="local").native_rows()
+        fns = np.array(native.function_addresses(), dtype=np.int64)
+        t_, o_ = np.empty((1, 3)), np.empty((1, 3))
+        native_loop(10, fns, rows.handles, q, v, ad, t_, o_)
+        best = 1e9
+        for _ in range(5):
+            t0 = time.perf_counter()
+            native_loop(reps * 5, fns, rows.handles, q, v, ad, t_, o_)
+            best = min(best, (time.perf_counter() - t0) / (reps * 5))
+        out["us"]["rnea + aba from compiled code (native library)"] = best * 1e6
     ctrl = pf.fuzzy_ctc(robot)
     for engine in ("python", "compiled"):
         pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False, engine=engine)
