@@ -132,11 +132,14 @@ def assert_saturation(tau, limit, robot):
 
 
 # ---------------------------------------------------------------------------- one plant
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
 @pytest.mark.parametrize("limit", list(LIMITS))
 @pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noise"])
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("control", ["continuous", "zoh"])
-def test_one_plant_is_bitwise_the_python_loop(puma, plants, q0, control, kind, noisy, limit):
+def test_one_plant_is_bitwise_the_python_loop(
+    puma, plants, q0, control, kind, noisy, limit, integrator
+):
     runs = {}
     for engine in ("python", "compiled"):
         runs[engine] = pf.simulate(
@@ -148,6 +151,7 @@ def test_one_plant_is_bitwise_the_python_loop(puma, plants, q0, control, kind, n
             q0=q0[0],
             noise=pf.MeasurementNoise(*NOISE_STD, seed=41) if noisy else None,
             engine=engine,
+            integrator=integrator,
             **zoh_kw(control),
             **QUIET,
         )
@@ -155,7 +159,7 @@ def test_one_plant_is_bitwise_the_python_loop(puma, plants, q0, control, kind, n
     assert py.meta["engine"] == "python (engine='python')"
     assert co.meta["engine"] == "compiled" and co.meta["method"] == "native"
     assert co.n_samples == round(T_FINAL / DT) + 1
-    assert_runs_equal(co, py, tol=0.0, what=f"{control} {kind}")
+    assert_runs_equal(co, py, tol=0.0, what=f"{control} {kind} {integrator}")
     a, b = compute_metrics(co), compute_metrics(py)
     for name in METRIC_NAMES:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
@@ -235,6 +239,42 @@ def test_batch_per_plant_models_and_workers(
 ):
     """A covering subset of the per-plant controller model and two workers (fast tier)."""
     check_batch(puma, plants, q0, control, kind, noisy, limit, controller_model, workers)
+
+
+@pytest.mark.parametrize(
+    ("control", "kind", "noisy", "workers"),
+    [
+        ("continuous", "fuzzy", True, 1),
+        ("continuous", "pdg_fc", False, 2),
+        ("zoh", "ctc", True, 2),
+        ("zoh", "fuzzy", False, 1),
+    ],
+)
+def test_batch_rk4_equals_the_python_loop(puma, plants, q0, control, kind, noisy, workers):
+    """RK4 in the compiled step: the stages evaluate the law (continuous) or hold the torque."""
+    runs = {
+        engine: pf.simulate_batch(
+            plants,
+            make_controller(kind, puma, "tight"),
+            "paper",
+            T_FINAL,
+            DT,
+            q0=q0,
+            noise=pf.MeasurementNoise(*NOISE_STD, seed=47) if noisy else None,
+            integrator="rk4",
+            controller_model="plant",
+            engine=engine,
+            workers=workers if engine == "compiled" else 1,
+            **zoh_kw(control),
+            **QUIET,
+        )
+        for engine in ("python", "compiled")
+    }
+    got, ref = runs["compiled"], runs["python"]
+    assert got.meta["engine"] == "compiled" and ref.meta["engine"].startswith("python")
+    assert_runs_equal(got, ref, tol=TOL, what=f"rk4 {control} {kind}")
+    assert_metrics_equal(got, ref, tol=TOL)
+    assert_saturation(got.tau, "tight", puma)
 
 
 @pytest.mark.slow
@@ -694,8 +734,6 @@ STACKED = "controller model: method='{}' asks for the stacked Pinocchio models"
 def _not_compiled(case, puma):
     """(controller, run options, the reason meta["engine"] gives) of a run left to Python."""
     ctc = pf.classical_ctc(puma)
-    if case == "rk4":
-        return ctc, dict(integrator="rk4"), "semi-implicit Euler only (integrator='rk4')"
     if case == "sensor":
         return ctc, dict(sensor=pf.Sensor(counts_per_rev=4096)), "no sensor model (sensor=...)"
     if case == "user_controller":
@@ -720,7 +758,7 @@ def _not_compiled(case, puma):
 
 @pytest.mark.parametrize(
     "case",
-    ["rk4", "sensor", "user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
+    ["sensor", "user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
      "per_row_scheduler", "serial", "openmp", "tanh"],
 )  # fmt: skip
 def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, plants, case):
@@ -735,10 +773,10 @@ def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, p
 
 
 def test_the_refusal_reaches_the_caller_from_forked_workers(puma, plants):
-    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*integrator='rk4'"):
+    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no sensor model"):
         pf.simulate_batch(
-            plants, pf.classical_ctc(puma), "paper", 0.05, DT, integrator="rk4", workers=2,
-            engine="compiled", **QUIET,
+            plants, pf.classical_ctc(puma), "paper", 0.05, DT,
+            sensor=pf.Sensor(counts_per_rev=4096), workers=2, engine="compiled", **QUIET,
         )  # fmt: skip
 
 

@@ -11,16 +11,17 @@ Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.nat
    ``a_cmd``, ``pd_command_into`` for fixed gains), then RNEA on the controller's model and its
    friction, then the torque limit;
 2. the plant: :math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau + \tau_{ext} - F(\dot q))`;
-3. the log row, then semi-implicit Euler (``euler_step``, the Python loop's kernel) and the
-   divergence test.
+3. the log row, then semi-implicit Euler (``euler_step``, the Python loop's kernel) or the
+   three further RK4 stages (the Python loop's operations, in its order), and the divergence
+   test.
 
 It returns to Python at every chunk boundary (the metrics, the log copy, the progress bar and
 Ctrl-C stay in :func:`~puma_fuzzy.sim.core.run_loop`), when the divergence test fails (the
 Python loop decides: raise or freeze), and when it has used the noise drawn for it. The
 numbers are those of the Python loop to rounding (bitwise for one plant; tested).
 
-It applies to semi-implicit Euler without a sensor, for controllers that give a compiled law
-and models the native library can hold; :func:`plan` says why it does not apply otherwise,
+It applies without a sensor, for controllers that give a compiled law and models the native
+library can hold; :func:`plan` says why it does not apply otherwise,
 and the Python loop runs.
 """
 
@@ -67,8 +68,6 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         return "engine='python'"
     if not native.available():
         return native.status()
-    if loop.rk4:
-        return "the compiled step integrates with semi-implicit Euler only (integrator='rk4')"
     if loop.sensor is not None:
         return "the compiled step has no sensor model (sensor=...)"
     law = loop.controller.compiled_law()
@@ -190,9 +189,88 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
 
 
 @njit(cache=True)
+def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D, disturbed,
+                kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv,
+                c_fc, p_handles, p_fv, p_fc, world, w, ref, stage, x):  # fmt: skip
+    """Stages 2-4 of classical RK4 from (q, v, a) of the step, the Python loop's operations.
+
+    Stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the sums
+    v + 2 v2 + 2 v3 + v4 and a + 2 a2 + 2 a3 + a4 end in stage[3], stage[4]. With continuous
+    control the law runs at every stage (on the noise held since the step), else the step's
+    torque is held. Returns CHUNK_END, or the law's status.
+    """
+    B, n = q.shape
+    qs, vs, as_, sum_v, sum_a, tau_s, qm, vm = (
+        stage[0], stage[1], stage[2], stage[3], stage[4], stage[5], stage[6], stage[7],
+    )  # fmt: skip
+    vs[:] = v
+    as_[:] = a
+    sum_v[:] = v
+    sum_a[:] = a
+    h2 = dt / 2
+    one = D.shape[1] == 1
+    for s in range(3):
+        h = dt if s == 2 else h2
+        g = i + 2 if s == 2 else i + 1
+        wt = 1.0 if s == 2 else 2.0
+        for b in range(B):
+            for j in range(n):
+                qs[b, j] = q[b, j] + h * vs[b, j]
+                vs[b, j] = v[b, j] + h * as_[b, j]
+        if continuous:
+            if noisy:
+                for b in range(B):
+                    for j in range(n):
+                        qm[b, j] = qs[b, j] + Nq[last, b, j]
+                        vm[b, j] = vs[b, j] + Nv[last, b, j]
+            else:
+                qm[:] = qs
+                vm[:] = vs
+            _rows_into(Qd, g, ref[0])
+            _rows_into(Vd, g, ref[1])
+            _rows_into(Ad, g, ref[2])
+            status = _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+                          c_handles, c_fv, c_fc, qm, vm, ref[0], ref[1], ref[2], tau_s,
+                          w)  # fmt: skip
+            if status != CHUNK_END:
+                return status
+        else:
+            tau_s[:] = tau
+        if disturbed:
+            for b in range(B):
+                for j in range(n):
+                    x[b, j] = tau_s[b, j] + D[g, 0 if one else b, j]
+            sign_friction_into(p_fv, p_fc, vs, x, -1.0, x)
+        else:
+            sign_friction_into(p_fv, p_fc, vs, tau_s, -1.0, x)
+        _aba_rows(fns[1], p_handles, qs, vs, x, world, as_)
+        for b in range(B):
+            for j in range(n):
+                sum_v[b, j] = sum_v[b, j] + wt * vs[b, j]
+                sum_a[b, j] = sum_a[b, j] + wt * as_[b, j]
+    return CHUNK_END
+
+
+@njit(cache=True)
+def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
+    """Qn = q + dt/6 sum_v, vn = v + dt/6 sum_a; whether all are inside lim."""
+    h6 = dt / 6
+    ok = True
+    for b in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            x = q[b, j] + h6 * sum_v[b, j]
+            y = v[b, j] + h6 * sum_a[b, j]
+            qn[b, j] = x
+            vn[b, j] = y
+            if not (abs(x) < lim and abs(y) < lim):
+                ok = False
+    return ok
+
+
+@njit(cache=True)
 def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             kind, scheduled, fz, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
-            c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world,
+            c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, rk4, continuous,
             q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
     """Run steps from st = [k, row, noise cursor, euler first, any frozen] until a stop.
 
@@ -210,7 +288,14 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
     NB = B * n
     fl = (w[3].reshape(NB), w[4].reshape(NB), ref[2].reshape(NB), w[:3].reshape(3 * NB))
     one = D.shape[1] == 1
+    stride = 2 if rk4 else 1  # RK4 samples the reference on the half-step grid
+    # RK4 stages: their own work arrays (the logged torque and gains are the step's)
+    w2 = np.empty((7, B, n))
+    ref2 = np.empty((3, B, n))
+    fl2 = (w2[3].reshape(NB), w2[4].reshape(NB), ref2[2].reshape(NB), w2[:3].reshape(3 * NB))
+    stage = np.empty((8, B, n))  # qs, vs, as, sum_v, sum_a, tau_s, measured qs, vs
     while True:
+        i = stride * k
         if euler_first == 0:
             if k % hold == 0:
                 if noisy:
@@ -225,9 +310,9 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 else:
                     meas[0] = q
                     meas[1] = v
-                _rows_into(Qd, k, ref[0])
-                _rows_into(Vd, k, ref[1])
-                _rows_into(Ad, k, ref[2])
+                _rows_into(Qd, i, ref[0])
+                _rows_into(Vd, i, ref[1])
+                _rows_into(Ad, i, ref[2])
                 status = _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
                               c_handles, c_fv, c_fc, meas[0], meas[1], ref[0], ref[1], ref[2],
                               tau, w)  # fmt: skip
@@ -237,7 +322,7 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             if disturbed:
                 for b in range(B):
                     for j in range(n):
-                        x[b, j] = tau[b, j] + D[k, 0 if one else b, j]
+                        x[b, j] = tau[b, j] + D[i, 0 if one else b, j]
                 sign_friction_into(p_fv, p_fc, v, x, -1.0, x)
             else:
                 sign_friction_into(p_fv, p_fc, v, tau, -1.0, x)
@@ -252,7 +337,19 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 st[0], st[1], st[2], st[3] = k, row, cur, 1
                 return CHUNK_END
         euler_first = 0
-        ok = euler_step(q, v, a, dt, lim, qn, vn)
+        if rk4:
+            last = cur - 1  # the noise of the last control update, held over the stages
+            status = _rk4_stages(
+                i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D,
+                disturbed, kind, scheduled, fz, fl2, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
+                c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, w2, ref2, stage, x,
+            )  # fmt: skip
+            if status != CHUNK_END:
+                st[0], st[1], st[2], st[3] = k, row, cur, 1
+                return status
+            ok = _rk4_finish(q, v, dt, lim, stage[3], stage[4], qn, vn)
+        else:
+            ok = euler_step(q, v, a, dt, lim, qn, vn)
         if not ok:
             st[0], st[1], st[2], st[3] = k, row, cur, 0
             return NOT_FINITE_OR_LIMIT

@@ -376,8 +376,8 @@ def _run_compiled(
             state, N, C, hold, loop.dt, loop.limit, loop.Qd, loop.Vd, loop.Ad, D, disturbed,
             noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.fuzzy, plan.Kp,
             plan.Kv, plan.friction_compensation, plan.tau_lim, plan.fns, c.handles, c.Fv, c.Fc,
-            p.handles, p.Fv, p.Fc, p.world, q, v, a, tau, work, qn, vn, bq, bv, ba, btau, bkp,
-            bkv, diverged,
+            p.handles, p.Fv, p.Fc, p.world, loop.rk4, loop.continuous, q, v, a, tau, work, qn,
+            vn, bq, bv, ba, btau, bkp, bkv, diverged,
         )  # fmt: skip
         k, row = int(state[0]), int(state[1])
         if code == cs.CHUNK_END:

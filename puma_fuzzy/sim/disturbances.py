@@ -52,6 +52,13 @@ class StepDisturbance:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "magnitude", _vector("magnitude", self.magnitude))
+        for name in ("t_start", "t_end"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+                raise ConfigurationError(
+                    f"{name} must be a time in s (a number); got {value!r}. The per-joint "
+                    "torque is the first argument: StepDisturbance(magnitude, t_start, t_end)"
+                )
         if not (np.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ConfigurationError(
                 f"step disturbance needs a finite t_start < t_end (s); got "
