@@ -46,3 +46,22 @@ def test_text_is_refused_and_real_input_still_passes(puma):
         positive_time("dt", 1e-3 + 0j)
     with pytest.raises(ConfigurationError, match="dt must be a real time in s; got complex"):
         positive_time("dt", np.complex128(1e-3))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(magnitude=1.0, t_start=[2.0, -3.0, 1.0]),  # the torque given second, by position
+        dict(magnitude=1.0, t_end=np.array([1.0, 2.0])),
+        dict(magnitude=1.0, t_start="0.5"),
+        dict(magnitude=1.0, t_start=True),
+    ],
+)
+def test_step_disturbance_times_must_be_numbers(kwargs):
+    from puma_fuzzy.errors import ConfigurationError
+    from puma_fuzzy.sim.disturbances import StepDisturbance
+
+    name = "t_start" if "t_start" in kwargs else "t_end"
+    with pytest.raises(ConfigurationError, match=f"{name} must be a time in s") as info:
+        StepDisturbance(**kwargs)
+    assert "StepDisturbance(magnitude, t_start, t_end)" in str(info.value)
