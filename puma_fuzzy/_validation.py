@@ -136,6 +136,18 @@ def positive_number(name: str, value: Any, what: str = "a finite number", fix: s
     return x
 
 
+def real_number(name: str, value: Any, unit: str, fix: str = "") -> float:
+    """Return ``value`` as a float (inf allowed: callers check the range), one real number.
+
+    Bools, text, complex numbers and arrays raise ConfigurationError naming ``name`` and unit.
+    """
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok:
+        tail = f". {fix}" if fix else ""
+        raise ConfigurationError(f"{name} must be one real number ({unit}); got {value!r}{tail}")
+    return float(value)
+
+
 def whole_steps(name: str, span: float, dt: float, what: str) -> int:
     """Return span / dt as an int >= 1, or raise ConfigurationError if it is not whole."""
     n = int(round(span / dt))

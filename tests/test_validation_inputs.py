@@ -62,6 +62,14 @@ def test_step_disturbance_times_must_be_numbers(kwargs):
     from puma_fuzzy.sim.disturbances import StepDisturbance
 
     name = "t_start" if "t_start" in kwargs else "t_end"
-    with pytest.raises(ConfigurationError, match=f"{name} must be a time in s") as info:
+    with pytest.raises(ConfigurationError, match=rf"{name} must be one real number \(s\)") as info:
         StepDisturbance(**kwargs)
     assert "StepDisturbance(magnitude, t_start, t_end)" in str(info.value)
+
+
+@pytest.mark.parametrize("frequency", [[1.0, 2.0], np.array([1.0]), "2", True, 1j])
+def test_sinusoid_frequency_must_be_one_number(frequency):
+    from puma_fuzzy.sim.disturbances import SinusoidDisturbance
+
+    with pytest.raises(ConfigurationError, match=r"frequency must be one real number \(Hz\)"):
+        SinusoidDisturbance([1.0, 1.0, 1.0], frequency)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import finite_array, grid_samples, per_joint
+from .._validation import finite_array, grid_samples, per_joint, real_number
 from ..errors import ConfigurationError, InputError
 
 __all__ = [
@@ -52,13 +52,9 @@ class StepDisturbance:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "magnitude", _vector("magnitude", self.magnitude))
+        order = "The torque per joint comes first: StepDisturbance(magnitude, t_start, t_end)"
         for name in ("t_start", "t_end"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
-                raise ConfigurationError(
-                    f"{name} must be a time in s (a number); got {value!r}. The per-joint "
-                    "torque is the first argument: StepDisturbance(magnitude, t_start, t_end)"
-                )
+            object.__setattr__(self, name, real_number(name, getattr(self, name), "s", order))
         if not (np.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ConfigurationError(
                 f"step disturbance needs a finite t_start < t_end (s); got "
@@ -96,6 +92,8 @@ class SinusoidDisturbance:
         object.__setattr__(self, "amplitude", amp)
         object.__setattr__(self, "phase", per_joint("phase", self.phase, n))
         object.__setattr__(self, "offset", per_joint("offset", self.offset, n))
+        order = "amplitude (per joint) is the first argument, then frequency (Hz)"
+        object.__setattr__(self, "frequency", real_number("frequency", self.frequency, "Hz", order))
         if not (np.isfinite(self.frequency) and self.frequency >= 0):
             raise ConfigurationError(
                 f"frequency must be finite and >= 0 (Hz); got {self.frequency!r}"
