@@ -241,13 +241,13 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
     if native.available():  # the two Pinocchio calls of a step from compiled code
         from numba import njit
 
-        from puma_fuzzy.sim.compiled_step import _aba_rows, _rnea_rows
+        from puma_fuzzy.sim.compiled_step import _native_rows
 
         @njit
         def native_loop(N, fns, h, q, v, a, t, out):
             for _ in range(N):
-                _rnea_rows(fns[0], h, q, v, a, t)
-                _aba_rows(fns[1], h, q, v, t, 0, out)
+                _native_rows(fns[0], h, q, v, a, t, False, 0)
+                _native_rows(fns[1], h, q, v, t, out, True, 0)
 
         rows = RobotDynamics.shared(robot, convention="local").native_rows()
         fns = np.array(native.function_addresses(), dtype=np.int64)

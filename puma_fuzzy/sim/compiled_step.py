@@ -38,7 +38,7 @@ from ..control.controllers import pd_command_into
 from ..control.scheduler_kernels import command_parts, command_with
 from ..model import native
 from ..model.friction import sign_friction_into
-from .integrators import euler_step
+from .integrators import euler_step, inside
 
 __all__ = ["CompiledPlan", "advance", "plan"]
 
@@ -103,33 +103,25 @@ def _placeholder_parts() -> tuple:
 
 
 @njit(cache=True)
-def _rnea_rows(fn, handles, q, v, a, out):  # pragma: no cover - compiled
-    """RNEA of row b on model handles[b] (or handles[0] for all rows) into out (B, n)."""
+def _native_rows(fn, handles, q, v, x, out, aba, world):  # pragma: no cover - compiled
+    """Row b of out (B, n) = RNEA(q, v, x) or, with aba, ABA(q, v, x) on model handles[b].
+
+    handles of one entry serve every row; fn is the library function's address.
+    """
     B, n = q.shape
     one = handles.shape[0] == 1
     step = n * 8
     for b in range(B):
         h = handles[0] if one else handles[b]
         off = b * step
-        native.call_rnea(
-            fn, h, q.ctypes.data + off, v.ctypes.data + off, a.ctypes.data + off,
+        qp, vp, xp, op = (
+            q.ctypes.data + off, v.ctypes.data + off, x.ctypes.data + off,
             out.ctypes.data + off,
         )  # fmt: skip
-
-
-@njit(cache=True)
-def _aba_rows(fn, handles, q, v, tau, world, out):  # pragma: no cover - compiled
-    """ABA of row b on model handles[b] (or handles[0]) into out (B, n)."""
-    B, n = q.shape
-    one = handles.shape[0] == 1
-    step = n * 8
-    for b in range(B):
-        h = handles[0] if one else handles[b]
-        off = b * step
-        native.call_aba(
-            fn, h, q.ctypes.data + off, v.ctypes.data + off, tau.ctypes.data + off,
-            out.ctypes.data + off, world,
-        )  # fmt: skip
+        if aba:
+            native.call_aba(fn, h, qp, vp, xp, op, world)
+        else:
+            native.call_rnea(fn, h, qp, vp, xp, op)
 
 
 @njit(cache=True)
@@ -167,10 +159,10 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
                 for j in range(n):
                     Kp[b, j] = Kp_fix[0 if rp else b, j]
                     Kv[b, j] = Kv_fix[0 if rv else b, j]
-        _rnea_rows(fns[0], c_handles, qm, vm, a_cmd, t)
+        _native_rows(fns[0], c_handles, qm, vm, a_cmd, t, False, 0)
     else:  # LAW_PD_GRAVITY: Kp e + Kv e' + G(q)
         z[:] = 0.0
-        _rnea_rows(fns[0], c_handles, qm, z, z, a_cmd)  # G(q)
+        _native_rows(fns[0], c_handles, qm, z, z, a_cmd, False, 0)  # G(q)
         for b in range(B):
             for j in range(n):
                 kp = Kp_fix[0 if rp else b, j]
@@ -243,7 +235,7 @@ def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad
             sign_friction_into(p_fv, p_fc, vs, x, -1.0, x)
         else:
             sign_friction_into(p_fv, p_fc, vs, tau_s, -1.0, x)
-        _aba_rows(fns[1], p_handles, qs, vs, x, world, as_)
+        _native_rows(fns[1], p_handles, qs, vs, x, as_, True, world)
         for b in range(B):
             for j in range(n):
                 sum_v[b, j] = sum_v[b, j] + wt * vs[b, j]
@@ -253,18 +245,13 @@ def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad
 
 @njit(cache=True)
 def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
-    """Qn = q + dt/6 sum_v, vn = v + dt/6 sum_a; whether all are inside lim."""
+    """Write q + dt/6 sum_v into qn, v + dt/6 sum_a into vn; tell whether all are inside lim."""
     h6 = dt / 6
-    ok = True
     for b in range(q.shape[0]):
         for j in range(q.shape[1]):
-            x = q[b, j] + h6 * sum_v[b, j]
-            y = v[b, j] + h6 * sum_a[b, j]
-            qn[b, j] = x
-            vn[b, j] = y
-            if not (abs(x) < lim and abs(y) < lim):
-                ok = False
-    return ok
+            qn[b, j] = q[b, j] + h6 * sum_v[b, j]
+            vn[b, j] = v[b, j] + h6 * sum_a[b, j]
+    return inside(qn, vn, lim)
 
 
 @njit(cache=True)
@@ -326,7 +313,7 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 sign_friction_into(p_fv, p_fc, v, x, -1.0, x)
             else:
                 sign_friction_into(p_fv, p_fc, v, tau, -1.0, x)
-            _aba_rows(fns[1], p_handles, q, v, x, world, a)
+            _native_rows(fns[1], p_handles, q, v, x, a, True, world)
             bq[row] = q
             bv[row] = v
             ba[row] = a
