@@ -144,9 +144,10 @@ class RobotDynamics:
             elif self.friction.model != "sign":
                 self._native = f"friction model {self.friction.model!r} (compiled step: 'sign')"
             else:
-                reasons = {native.unsupported_reason(r.model) for r in self.robots} - {None}
-                if reasons:
-                    self._native = reasons.pop() or ""
+                reasons = [native.unsupported_reason(r.model) for r in self.robots]
+                reason = next((x for x in reasons if x is not None), None)
+                if reason is not None:
+                    self._native = reason
                 else:
                     self._native = native.NativeRows.of(
                         [r.model for r in self.robots],

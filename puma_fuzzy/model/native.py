@@ -121,14 +121,25 @@ def _compiler_id(cxx: str) -> str:
 
 
 def library_path(cxx: str | None = None) -> Path:
-    """Return the library file for this source, pin version and compiler (built or not)."""
+    """Return the library file for this source, pin version and compiler (built or not).
+
+    Worked out once per process and compiler (it runs ``c++ --version``).
+    """
     cxx = cxx or _compiler()
+    known = _PATHS.get((cxx, str(cache_dir())))
+    if known is not None:
+        return known
     key = hashlib.sha256(
         "\n".join(
             [SOURCE.read_text(), pin.__version__, _compiler_id(cxx), *DEFINES, *FLAGS]
         ).encode()
     ).hexdigest()[:16]
-    return cache_dir() / f"pinocchio_step-{pin.__version__}-{key}.so"
+    path = cache_dir() / f"pinocchio_step-{pin.__version__}-{key}.so"
+    _PATHS[(cxx, str(cache_dir()))] = path
+    return path
+
+
+_PATHS: dict[tuple[str, str], Path] = {}
 
 
 def build(*, force: bool = False, quiet: bool = True) -> Path:
