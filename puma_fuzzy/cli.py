@@ -164,10 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "build-native",
-        help="build the compiled step's library (Pinocchio's C++ RNEA/ABA; once, about a "
-        "minute with g++), or say why it cannot be built",
+        help="build the generated dynamics of the compiled step (Pinocchio's RNEA/ABA as C; "
+        "done at first use anyway: about 40 s once with g++), or say why they cannot be built",
     )
-    p.add_argument("--force", action="store_true", help="rebuild even if it is built")
+    p.add_argument("--force", action="store_true", help="rebuild even if they are built")
 
     p = sub.add_parser("animate", help="write a saved result as a standalone meshcat HTML page")
     p.add_argument("result", help="result file (.npz) from `puma-fuzzy simulate`")
@@ -380,8 +380,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
 def _cmd_build_native(args: argparse.Namespace) -> int:
     from .model import native
 
-    path = native.build(force=args.force, quiet=False)
-    print(f"native step: {path}")
+    native.build(force=args.force)
+    print(native.status())
     return 0
 
 

@@ -14,9 +14,9 @@ IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
 def pytest_sessionstart(session):
-    """Build the native library of the compiled step once (about a minute the first time).
+    """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
-    Without a C++ compiler the tests that need it skip, except in CI, where that is an error.
+    Without a compiler the tests that need them skip, except in CI, where that is an error.
     """
     from puma_fuzzy.model import native
 
@@ -29,12 +29,13 @@ def pytest_sessionstart(session):
 
 @pytest.fixture(scope="session")
 def native_lib():
-    """The native library, or skip (never in CI: see pytest_sessionstart)."""
+    """The Puma's generated dynamics, or skip (never in CI: see pytest_sessionstart)."""
+    import puma_fuzzy
     from puma_fuzzy.model import native
 
     if not native.available():
         pytest.skip(native.status())
-    return native.library()
+    return native.dynamics_for(puma_fuzzy.load_puma().model)
 
 
 @pytest.fixture

@@ -9,10 +9,10 @@ per-plant controller model) x workers, on short runs (N = 257 steps: one chunk).
 (N = 2357: chunks of 1000 steps and a partial one) check the chunk boundaries: control
 updates and noise draws straddling them, the log's slices, the stop flag.
 
-Tolerances: one plant is asked to be BITWISE equal (the compiled step's claim). Batches are
-asked to 1e-12 of each signal's scale (1 + max |x|); measured here they are bitwise too
-(B = 5, serial stacked models in the WORLD convention against the library's per-arm models,
-workers 1 and 2), as are the streaming metrics.
+Tolerances: 1e-12 of each signal's scale (1 + max |x|), for one plant and for batches. The
+compiled step's RNEA and ABA are Pinocchio's algorithms generated as straight-line C
+(model/native.py), whose operations are reordered: measured here the runs differ by up to a
+few 1e-16 of the scale (they were bitwise with Pinocchio's compiled templates).
 
 Also: disturbances shared and per plant, per-row gains, divergence (raise and flag), logging
 variants, a stopped run, where the compiled step applies (``meta["engine"]``) and why not,
@@ -20,6 +20,8 @@ a user's override running, and the streaming metrics against numpy on known sign
 """
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
@@ -96,7 +98,7 @@ def zoh_kw(control, hold=HOLD):
     return dict(control="zoh", control_dt=hold * DT) if control == "zoh" else {}
 
 
-def assert_runs_equal(got, ref, tol=0.0, what=""):
+def assert_runs_equal(got, ref, tol=TOL, what=""):
     """Two SimulationResults (or BatchResults): t exactly, every logged signal to tol * scale."""
     np.testing.assert_array_equal(got.t, ref.t)
     names = SIGNALS if isinstance(ref, SimulationResult) else tuple(ref.signals)
@@ -111,7 +113,12 @@ def assert_runs_equal(got, ref, tol=0.0, what=""):
     np.testing.assert_array_equal(got.tau_ext, ref.tau_ext)
 
 
-def assert_metrics_equal(got, ref, tol=0.0):
+def _rounded(message):
+    """A message with every long number cut to 10 significant digits (engines agree to 1e-12)."""
+    return re.sub(r"\d+\.\d{6,}", lambda m: f"{float(m.group()):.10g}", message)
+
+
+def assert_metrics_equal(got, ref, tol=TOL):
     for name in METRIC_NAMES:
         a, b = got.metrics[name], ref.metrics[name]
         if tol == 0.0:
@@ -137,7 +144,7 @@ def assert_saturation(tau, limit, robot):
 @pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noise"])
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("control", ["continuous", "zoh"])
-def test_one_plant_is_bitwise_the_python_loop(
+def test_one_plant_matches_the_python_loop(
     puma, plants, q0, control, kind, noisy, limit, integrator
 ):
     runs = {}
@@ -159,10 +166,11 @@ def test_one_plant_is_bitwise_the_python_loop(
     assert py.meta["engine"] == "python (engine='python')"
     assert co.meta["engine"] == "compiled" and co.meta["method"] == "native"
     assert co.n_samples == round(T_FINAL / DT) + 1
-    assert_runs_equal(co, py, tol=0.0, what=f"{control} {kind} {integrator}")
+    assert_runs_equal(co, py, tol=TOL, what=f"{control} {kind} {integrator}")
     a, b = compute_metrics(co), compute_metrics(py)
     for name in METRIC_NAMES:
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=TOL, atol=TOL,
+                                   err_msg=name)  # fmt: skip
     assert_saturation(co.tau, limit, puma)
     if control == "zoh":  # held: the torque changes only at control updates
         steps = np.flatnonzero(np.abs(np.diff(co.tau, axis=0)).max(axis=1) > 0) + 1
@@ -318,10 +326,10 @@ def test_chunk_boundaries(puma, plants, q0, hold):
         py, co = runs
         assert co.meta["engine"] == "compiled"
         assert co.n_steps == round(T_LONG / DT)
-        assert_runs_equal(co, py, tol=0.0 if B_ == 1 else TOL, what=f"B={B_}")
+        assert_runs_equal(co, py, tol=TOL, what=f"B={B_}")
         np.testing.assert_array_equal(co.diverged, py.diverged)
         np.testing.assert_array_equal(co.divergence_time, py.divergence_time)
-        assert_metrics_equal(co, py, tol=0.0 if B_ == 1 else TOL)
+        assert_metrics_equal(co, py, tol=TOL)
         if B_ == B:
             assert co.diverged.tolist() == [False, False, True, False, False]
             assert 1.5 < co.divergence_time[2] < 2.0
@@ -342,7 +350,7 @@ def test_other_arms(name, ur5, panda):
             for e in ("python", "compiled")
         ]
         assert runs[1].meta["engine"] == "compiled"
-        assert_runs_equal(runs[1], runs[0], tol=0.0, what=name)
+        assert_runs_equal(runs[1], runs[0], tol=TOL, what=name)
         many = [
             pf.simulate_batch(
                 plants,
@@ -382,7 +390,7 @@ def test_scheduler_variants(puma, plants, q0, make):
         for e in ("python", "compiled")
     ]
     assert one[1].meta["engine"] == "compiled"
-    assert_runs_equal(one[1], one[0], tol=0.0)
+    assert_runs_equal(one[1], one[0], tol=TOL)
     assert np.ptp(one[1].Kp[1:], axis=0).min() > 1.0  # 1/s^2: the gains are scheduled
     many = [
         pf.simulate_batch(plants, ctrl, "paper", T_FINAL, DT, q0=q0, engine=e, **kw)
@@ -441,7 +449,7 @@ def test_an_ideal_sensor_or_a_noisy_one_is_the_compiled_run_with_noise(puma, pla
     noisy = pf.Sensor(noise=noise)
     got = pf.simulate(plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], sensor=noisy, **QUIET)
     assert got.meta["engine"] == "compiled" and ref.meta["engine"] == "compiled"
-    assert_runs_equal(got, ref, tol=0.0)
+    assert_runs_equal(got, ref, tol=TOL)
     clean = pf.simulate(
         plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], sensor=pf.Sensor(), **QUIET
     )
@@ -468,7 +476,7 @@ def test_disturbance_shared_and_per_plant(puma, plants, q0):
         )
         for e in ("python", "compiled")
     ]
-    assert_runs_equal(one[1], one[0], tol=0.0, what="B=1")
+    assert_runs_equal(one[1], one[0], tol=TOL, what="B=1")
     assert np.abs(one[1].q - free.q).max() > 1e-5  # the disturbance acts
     for dist in (shared, per_plant):
         for workers in (1, 2):
@@ -553,12 +561,12 @@ def test_divergence_raises_the_same_error_with_both_engines(puma, plants):
             )  # fmt: skip
         errors[engine] = info.value
     py, co = errors["python"], errors["compiled"]
-    assert str(co) == str(py)
+    assert _rounded(str(co)) == _rounded(str(py))  # the values it names, to 10 digits
     assert co.time == py.time and co.joint == py.joint
     assert 0 < co.result.n_samples < round(T_FINAL / DT)
     assert co.result.t[-1] < co.time  # the result stops before the bad step
     assert np.isfinite(co.result.q).all()
-    assert_runs_equal(co.result, py.result, tol=0.0)
+    assert_runs_equal(co.result, py.result, tol=TOL)
     # a batch: the first plant to go names itself, with two workers as with one
     Kp = np.full(B, 300.0)
     Kp[3] = UNSTABLE_KP
@@ -571,7 +579,7 @@ def test_divergence_raises_the_same_error_with_both_engines(puma, plants):
                     workers=workers, engine=engine, **QUIET,
                 )  # fmt: skip
             err = info.value
-            msgs.add((str(err), err.time, err.joint, err.result.n_steps))
+            msgs.add((_rounded(str(err)), err.time, err.joint, err.result.n_steps))
     assert len(msgs) == 1, msgs
     # inside the first chunk: the other worker cannot stop earlier (it looks at chunk ends),
     # so the partial length does not depend on timing
@@ -638,10 +646,10 @@ def test_logging_variants(puma, plants, q0, log):
     dtype = np.dtype(log.get("log_dtype", np.float64))
     signals = log.get("signals", SIGNALS) if every else ()
     assert tuple(co.signals) == tuple(signals)
-    assert_runs_equal(co, py, tol=0.0)
+    assert_runs_equal(co, py, tol=TOL)
     # metrics are full rate whatever is logged: those of the full log
-    assert_metrics_equal(co, full, tol=0.0)
-    assert_metrics_equal(py, full, tol=0.0)
+    assert_metrics_equal(co, full, tol=TOL)
+    assert_metrics_equal(py, full, tol=TOL)
     if every:
         np.testing.assert_array_equal(co.t, full.t[::every])
         for s in signals:
@@ -690,7 +698,7 @@ def test_a_stopped_run_keeps_the_same_steps_with_both_engines(puma, plants, q0, 
             )
         with pytest.raises(BatchInterrupted) as info:
             pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, engine=engine, **kw)
-        assert_runs_equal(info.value.result, parts[engine], tol=0.0)
+        assert_runs_equal(info.value.result, parts[engine], tol=TOL)
     py, co = parts["python"], parts["compiled"]
     assert co.interrupted and co.n_steps == C and co.t.size == C + 1  # the chunk boundary
     assert_runs_equal(co, py, tol=TOL)

@@ -1,21 +1,20 @@
-"""The native library of the compiled step against Pinocchio's Python bindings and closed forms.
+"""The generated dynamics against Pinocchio's Python bindings and closed forms.
 
-``NativeModel(model)`` rebuilds a ``pin.Model`` from its numbers inside a small C++ library and
-runs ``pinocchio::rnea`` / ``pinocchio::aba`` there. The references are ``pin.rnea`` and
-``pin.aba`` on the original model (the bindings, an independent path: a dropped axis, a
-transposed rotation, a lost armature or gravity would show), and, for the two joints with a
-free axis (revolute and prismatic about any unit vector), the closed-form gravity torque and
-acceleration of one body. Measured here: every comparison with the bindings is BITWISE
-(max |difference| = 0, pin 4.1.0, g++ 12 -O3), so the tests ask for exact equality.
+``native.dynamics_for(model)`` loads the C code generated from Pinocchio's RNEA and ABA on
+``casadi::SX`` for the model's structure; ``native.parameters(model)`` is the model's row of
+inertial parameters, armature and gravity. The references are ``pin.rnea`` and ``pin.aba`` on
+the original model (the bindings, an independent path: a dropped axis, a transposed
+rotation, a lost armature or gravity would show), and, for the two joints with a free axis
+(revolute and prismatic about any unit vector), the closed-form gravity torque and
+acceleration of one body. Tolerance: 1e-12 of the reference's scale (measured: about 3e-14).
 
-Also: which models the library refuses and why, what runs instead, pickling, and the switches
-(no compiler, no build, ``PUMA_FUZZY_NATIVE=0``).
+Also: which models are refused and why, what runs instead, pickling, and the switches (no
+compiler, ``PUMA_FUZZY_NATIVE=0``). The cache's faults are in tests/test_native_cache.py.
 """
 
 from __future__ import annotations
 
 import pickle
-import re
 from xml.etree import ElementTree
 
 import numpy as np
@@ -32,6 +31,7 @@ pytestmark = pytest.mark.usefixtures("native_lib")
 
 G0 = 9.81  # m/s^2
 N_STATES = 40  # random states per model
+TOL = 1e-12  # of the reference's scale, 1 + max |x|
 QUIET = dict(progress=False)
 
 
@@ -110,6 +110,26 @@ def random_states(model: pin.Model, seed: int, count: int = N_STATES):
         yield rng.uniform(-2.5, 2.5, n), rng.uniform(-3.0, 3.0, n), rng.uniform(-20.0, 20.0, n)
 
 
+# ---------------------------------------------------------------------------- helpers
+class Gen:
+    """A model's generated dynamics, called like Pinocchio's (one state (n,))."""
+
+    def __init__(self, model: pin.Model):
+        self.dyn = native.dynamics_for(model)
+        self.p = native.parameters(model)
+        self.nv = self.dyn.nv
+
+    def rnea(self, q, v, a):
+        return self.dyn.rnea(self.p, q, v, a)
+
+    def aba(self, q, v, tau):
+        return self.dyn.aba(self.p, q, v, tau)
+
+
+def assert_close(got, ref, tol=TOL):
+    np.testing.assert_allclose(got, ref, rtol=0, atol=tol * (1 + np.abs(ref).max()))
+
+
 # ---------------------------------------------------------------------------- against pin
 MODEL_NAMES = [
     "puma",
@@ -124,22 +144,28 @@ MODEL_NAMES = [
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_rnea_and_aba_are_bitwise_pinocchio(models, name):
-    """rnea, aba LOCAL and aba WORLD of the rebuilt model equal the bindings' bit for bit."""
+def test_rnea_and_aba_agree_with_pinocchio(models, name):
+    """rnea and aba of the generated code equal the bindings' (LOCAL and WORLD) to 1e-12."""
     model = models[name]
     assert native.unsupported_reason(model) is None
-    nm = native.NativeModel(model)
-    assert nm.nv == model.nv
+    gen = Gen(model)
+    assert gen.nv == model.nv and gen.p.shape == (11 * (model.njoints - 1) + 3,)
     data = model.createData()
     for q, v, a in random_states(model, seed=len(name)):
-        np.testing.assert_array_equal(nm.rnea(q, v, a), pin.rnea(model, data, q, v, a))
+        assert_close(gen.rnea(q, v, a), pin.rnea(model, data, q, v, a))
         local = pin.aba(model, data, q, v, a, pin.Convention.LOCAL).copy()
         world = pin.aba(model, data, q, v, a, pin.Convention.WORLD).copy()
-        np.testing.assert_array_equal(nm.aba(q, v, a, world=False), local)
-        np.testing.assert_array_equal(nm.aba(q, v, a, world=True), world)
-        np.testing.assert_array_equal(nm.aba(q, v, a), world)  # WORLD is the default
-        # the two conventions differ by rounding only (a transposed frame would not)
-        np.testing.assert_allclose(local, world, rtol=0, atol=1e-9 * (1 + np.abs(world).max()))
+        assert_close(gen.aba(q, v, a), local)
+        assert_close(gen.aba(q, v, a), world)
+
+
+def test_one_structure_serves_every_plant_of_it(models):
+    """A perturbed Puma and one with armature use the Puma's library; other arms their own."""
+    lib = native.dynamics_for(models["puma"])
+    assert native.dynamics_for(models["puma_perturbed"]) is lib
+    assert native.dynamics_for(models["puma_armature"]) is lib
+    assert native.dynamics_for(models["ur5_tilted_gravity"]) is native.dynamics_for(models["ur5"])
+    assert native.dynamics_for(models["ur5"]) is not lib
 
 
 def test_the_variants_really_differ(models):
@@ -151,7 +177,7 @@ def test_the_variants_really_differ(models):
     ]
     assert np.abs(models["puma_armature"].armature).min() > 0.1  # kg m^2
     for base, other in pairs:
-        a, b = native.NativeModel(models[base]), native.NativeModel(models[other])
+        a, b = Gen(models[base]), Gen(models[other])
         for q, v, acc in random_states(models[base], seed=3, count=3):
             assert np.abs(a.rnea(q, v, acc) - b.rnea(q, v, acc)).max() > 1e-3, (base, other)
             assert np.abs(a.aba(q, v, acc) - b.aba(q, v, acc)).max() > 1e-3, (base, other)
@@ -160,9 +186,8 @@ def test_the_variants_really_differ(models):
 def test_panda_finger_joints_are_prismatic_with_their_urdf_axes(panda):
     """Panda's fingers: a PY and a PrismaticUnaligned along -y, the axes of its URDF file.
 
-    The bitwise test above then shows the library moves them along those axes; here a unit
-    force on one finger, the rest held against gravity, accelerates that finger by
-    (M^-1)_jj > 0 (M positive definite) and no other finger joint's sign convention is lost.
+    A unit force on one finger, the rest held against gravity, accelerates that finger by
+    (M^-1)_jj > 0 (M positive definite, from pin.crba).
     """
     m = panda.model
     kinds = [m.joints[j].shortname() for j in range(1, m.njoints)]
@@ -177,17 +202,17 @@ def test_panda_finger_joints_are_prismatic_with_their_urdf_axes(panda):
     np.testing.assert_array_equal(
         m.joints[m.njoints - 1].extract().axis, axes["panda_finger_joint2"]
     )
-    nm = native.NativeModel(m)
+    gen = Gen(m)
     data = m.createData()
     q = np.array([0.1, -0.4, 0.2, -2.0, 0.1, 1.8, 0.5, 0.01, 0.02])  # rad, m (fingers)
     z = np.zeros(m.nv)
-    g = nm.rnea(q, z, z)
+    g = gen.rnea(q, z, z)
     U = pin.crba(m, data, q).copy()  # upper triangle only
     M_inv = np.linalg.inv(np.triu(U) + np.triu(U, 1).T)
     for j in (7, 8):
         tau = g.copy()
         tau[j] += 1.0  # N
-        acc = nm.aba(q, z, tau)
+        acc = gen.aba(q, z, tau)
         np.testing.assert_allclose(acc, M_inv[:, j], rtol=1e-9, atol=1e-9)
         assert acc[j] > 0.0
 
@@ -208,21 +233,20 @@ def test_prismatic_about_any_axis_matches_the_closed_form(seed):
     model.armature = np.array([0.3])
     g = np.array([0.5, -1.0, -G0])
     model.gravity = pin.Motion(np.concatenate([g, np.zeros(3)]))
-    nm = native.NativeModel(model)
+    gen = Gen(model)
     q = rng.uniform(-1, 1, 1)
     z = np.zeros(1)
     tau_g = -body.mass * g @ u  # N
-    np.testing.assert_allclose(nm.rnea(q, z, z), [tau_g], rtol=1e-13)
+    np.testing.assert_allclose(gen.rnea(q, z, z), [tau_g], rtol=1e-13)
     tau = np.array([4.0])  # N
     expected = (tau - tau_g) / (body.mass + 0.3)
-    np.testing.assert_allclose(nm.aba(q, z, tau, world=False), expected, rtol=1e-13)
-    np.testing.assert_allclose(nm.aba(q, z, tau, world=True), expected, rtol=1e-13)
+    np.testing.assert_allclose(gen.aba(q, z, tau), expected, rtol=1e-13)
     # the opposite axis flips the gravity torque: the axis really is the one given
     flipped = pin.Model()
     jid = flipped.addJoint(0, pin.JointModelPrismaticUnaligned(-u), pin.SE3.Identity(), "s")
     flipped.appendBodyToJoint(jid, body, pin.SE3.Identity())
     flipped.gravity = model.gravity
-    np.testing.assert_allclose(native.NativeModel(flipped).rnea(q, z, z), [-tau_g], rtol=1e-13)
+    np.testing.assert_allclose(Gen(flipped).rnea(q, z, z), [-tau_g], rtol=1e-13)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -249,21 +273,20 @@ def test_revolute_about_any_axis_matches_the_closed_form(seed):
     m, c0, Ic = body.mass, np.asarray(body.lever), np.asarray(body.inertia)
     tau_g = u @ np.cross(R @ c0, -m * g)
     I_o = R @ (Ic + m * (c0 @ c0 * np.eye(3) - np.outer(c0, c0))) @ R.T
-    nm = native.NativeModel(model)
+    gen = Gen(model)
     z = np.zeros(1)
-    np.testing.assert_allclose(nm.rnea(q, z, z), [tau_g], rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(gen.rnea(q, z, z), [tau_g], rtol=1e-12, atol=1e-13)
     tau = np.array([2.5])  # N m
     expected = (tau - tau_g) / (u @ I_o @ u + 0.05)
-    np.testing.assert_allclose(nm.aba(q, z, tau, world=False), expected, rtol=1e-12)
-    np.testing.assert_allclose(nm.aba(q, z, tau, world=True), expected, rtol=1e-12)
+    np.testing.assert_allclose(gen.aba(q, z, tau), expected, rtol=1e-12)
 
 
 # ---------------------------------------------------------------------------- rows
 def test_rows_of_distinct_models_keep_their_own_parameters(puma):
-    """NativeRows of 4 plants (one repeated): interleaved calls give each plant's own numbers.
+    """NativeRows of 4 plants (one repeated): each row's address points at its own parameters.
 
-    A batch's plants may share scratch memory inside the library; the numbers must not leak
-    from one row to the next, whatever the order of the calls.
+    Interleaved calls through the rows' addresses give each plant's own numbers: nothing
+    leaks from one row to the next, whatever the order of the calls.
     """
     plants = [
         puma.perturbed(mass_scale=s, payload_mass=p)
@@ -273,17 +296,27 @@ def test_rows_of_distinct_models_keep_their_own_parameters(puma):
     fv = np.stack([p.viscous_friction for p in plants + plants[:1]])
     rows = native.NativeRows.of(ms, fv, fv, world=True)
     assert rows.handles.shape == (4,) and rows.handles[3] == rows.handles[0]
-    assert len(set(rows.handles.tolist())) == 3  # one library model per distinct pin.Model
-    assert rows.Fv.shape == (4, 3) and rows.world == 1
+    assert len(set(rows.handles.tolist())) == 3  # one parameter row per distinct pin.Model
+    assert rows.params.shape == (3, 36) and rows.Fv.shape == (4, 3) and rows.world == 1
+    stride = rows.params.shape[1] * 8
     datas = [m.createData() for m in ms]
     order = [2, 0, 3, 1, 1, 2, 0]
     for k, (q, v, a) in enumerate(random_states(puma.model, seed=5, count=len(order) * 3)):
         i = order[k % len(order)]
-        np.testing.assert_array_equal(
-            rows.models[i].rnea(q, v, a), pin.rnea(ms[i], datas[i], q, v, a)
-        )
-        ref = pin.aba(ms[i], datas[i], q, v, a, pin.Convention.WORLD)
-        np.testing.assert_array_equal(rows.models[i].aba(q, v, a), ref)
+        row = (int(rows.handles[i]) - rows.params.ctypes.data) // stride
+        np.testing.assert_array_equal(rows.params[row], native.parameters(ms[i]))
+        p = rows.params[row]
+        assert_close(rows.dynamics.rnea(p, q, v, a), pin.rnea(ms[i], datas[i], q, v, a))
+        assert_close(rows.dynamics.aba(p, q, v, a), pin.aba(ms[i], datas[i], q, v, a))
+
+
+def test_rows_of_two_structures_are_refused(puma, ur5):
+    other = pf.load_puma(armature=True)
+    native.NativeRows.of([puma.model, other.model], np.zeros(3), np.zeros(3), True)  # one
+    moved = pin.Model(puma.model)
+    moved.jointPlacements[2] = pin.SE3(np.eye(3), np.array([0.0, 0.2, 0.0]))
+    with pytest.raises(ConfigurationError, match="differ in structure"):
+        native.NativeRows.of([puma.model, moved], np.zeros(3), np.zeros(3), True)
 
 
 # ---------------------------------------------------------------------------- refused models
@@ -304,18 +337,18 @@ def _one_joint_model(joint: object, name: str) -> pin.Model:
     [
         (pin.JointModelSphericalZYX(), "JointModelSphericalZYX"),
         (pin.JointModelTranslation(), "JointModelTranslation"),
-        (pin.JointModelHZ(0.1), "JointModelHZ"),  # helical: one DoF, but not in the library
+        (pin.JointModelHZ(0.1), "JointModelHZ"),  # helical: one DoF, but not generated
     ],
 )
-def test_a_joint_the_library_does_not_hold_is_named(joint, kind):
+def test_a_joint_without_generated_dynamics_is_named(joint, kind):
     model = _one_joint_model(joint, "odd")
     assert model.nq == model.nv  # Euclidean: the joint type alone is the reason
     reason = native.unsupported_reason(model)
     assert reason is not None and "'odd'" in reason and kind in reason
     with pytest.raises(
-        ConfigurationError, match=f"cannot hold this model: joint 'odd' is a {kind}"
+        ConfigurationError, match=f"no generated dynamics for this model: joint 'odd' is a {kind}"
     ):
-        native.NativeModel(model)
+        native.dynamics_for(model)
 
 
 @pytest.mark.parametrize(
@@ -329,20 +362,30 @@ def test_a_joint_the_library_does_not_hold_is_named(joint, kind):
 def test_a_non_euclidean_joint_is_named(model, name, kind):
     assert model.nq != model.nv  # a quaternion in the configuration
     reason = native.unsupported_reason(model)
-    assert reason == f"joint {name!r} is a {kind} (native step: revolute or prismatic only)"
-    with pytest.raises(ConfigurationError, match=f"cannot hold this model: joint '{name}'"):
-        native.NativeModel(model)
+    assert reason == (
+        f"joint {name!r} is a {kind} (generated dynamics: revolute or prismatic joints only)"
+    )
+    with pytest.raises(
+        ConfigurationError, match=f"no generated dynamics for this model: joint '{name}'"
+    ):
+        native.dynamics_for(model)
+
+
+def test_angular_gravity_is_refused(puma):
+    m = pin.Model(puma.model)
+    m.gravity = pin.Motion(np.array([0.0, 0.0, -9.81, 0.1, 0.0, 0.0]))
+    assert "angular part" in native.unsupported_reason(m)
 
 
 @pytest.fixture(scope="module")
 def ball_robot():
-    """A three-DoF arm the library cannot hold (one SphericalZYX joint: nq = nv = 3)."""
+    """A three-DoF arm without generated dynamics (one SphericalZYX joint: nq = nv = 3)."""
     return pf.Robot(_one_joint_model(pin.JointModelSphericalZYX(), "ball"), name="ball")
 
 
 @pytest.fixture(scope="module")
 def rz_robot():
-    """A three-DoF arm the library holds (three RZ joints in a chain), for a controller."""
+    """A three-DoF arm of revolute joints (three RZ joints in a chain), for a controller."""
     m = pin.Model()
     parent = 0
     for i in range(3):
@@ -374,18 +417,17 @@ def test_a_refused_model_runs_the_python_loop_and_compiled_says_why(ball_robot, 
         assert np.abs(auto.q).max() > 1e-4  # it moved
         with pytest.raises(ConfigurationError, match=f"does not apply to this run: {why}"):
             pf.simulate(plant, ctrl, ref, engine="compiled", **kw)
-    # the library holds the controller's arm: that run is compiled
+    # the controller's arm has generated dynamics: that run is compiled
     ok = pf.simulate(rz_robot, pf.classical_ctc(rz_robot), ref, **kw)
     assert ok.meta["engine"] == "compiled" and ok.meta["method"] == "native"
 
 
 # ---------------------------------------------------------------------------- pickling
-def test_a_native_model_does_not_pickle(puma):
-    nm = native.NativeModel(puma.model)
-    with pytest.raises(TypeError, match="process-local handle; pickle the pin.Model"):
-        pickle.dumps(nm)
+def test_generated_dynamics_do_not_pickle(puma):
+    with pytest.raises(TypeError, match="process-local library; pickle the pin.Model"):
+        pickle.dumps(native.dynamics_for(puma.model))
     rows = native.NativeRows.of([puma.model], puma.viscous_friction, puma.coulomb_friction, True)
-    with pytest.raises(TypeError, match="process-local handle"):
+    with pytest.raises(TypeError, match="process-local library"):
         pickle.dumps(rows)
 
 
@@ -397,19 +439,12 @@ def test_robot_dynamics_pickle_and_rebuild_their_native_rows(puma):
     copy = pickle.loads(pickle.dumps(dyn))
     again = copy.native_rows()
     assert isinstance(again, native.NativeRows)
-    assert not set(again.handles.tolist()) & set(rows.handles.tolist())  # rebuilt, not copied
+    assert again.params is not rows.params  # rebuilt, not copied
+    np.testing.assert_array_equal(again.params, rows.params)
     np.testing.assert_array_equal(again.Fv, rows.Fv)
     np.testing.assert_array_equal(again.Fc, rows.Fc)
-    assert again.world == 1
     for i, p in enumerate(plants):
-        data = p.model.createData()
-        for q, v, a in random_states(p.model, seed=20 + i, count=5):
-            np.testing.assert_array_equal(
-                again.models[i].rnea(q, v, a), pin.rnea(p.model, data, q, v, a)
-            )
-            np.testing.assert_array_equal(
-                again.models[i].aba(q, v, a), pin.aba(p.model, data, q, v, a, pin.Convention.WORLD)
-            )
+        np.testing.assert_array_equal(again.params[i], native.parameters(p.model))
 
 
 def test_an_unpickled_robot_runs_the_compiled_step_to_the_same_numbers(puma):
@@ -425,61 +460,15 @@ def test_an_unpickled_robot_runs_the_compiled_step_to_the_same_numbers(puma):
 
 
 # ---------------------------------------------------------------------------- switches
-@pytest.fixture
-def fresh_library_state(monkeypatch):
-    """An empty cache of the loaded library for one test (the session's is restored after)."""
-    monkeypatch.setattr(native, "_LOADED", {})
-    return monkeypatch
-
-
-def _assert_python_with_reason(robot, reason):
-    ctrl = pf.classical_ctc(robot)
-    res = pf.simulate(robot, ctrl, "paper", 0.02, 1e-3, **QUIET)
-    assert res.meta["engine"] == f"python ({reason})"
-    with pytest.raises(ConfigurationError, match="engine='compiled' does not apply"):
-        pf.simulate(robot, ctrl, "paper", 0.02, 1e-3, engine="compiled", **QUIET)
-
-
-def test_build_without_a_compiler_names_it(fresh_library_state, tmp_path, puma):
-    mp = fresh_library_state
-    missing = tmp_path / "no-such-c++"
-    mp.setenv("CXX", str(missing))
-    mp.setenv("PUMA_FUZZY_CACHE_DIR", str(tmp_path / "cache"))
-    mp.delenv("PUMA_FUZZY_NATIVE", raising=False)
-    with pytest.raises(
-        native.NativeBuildError, match=re.escape(f"compiler '{missing}' does not run")
-    ):
-        native.build()
-    assert isinstance(native.NativeBuildError("x"), ConfigurationError)
+def test_native_off_by_environment(monkeypatch, puma):
+    monkeypatch.setenv("PUMA_FUZZY_NATIVE", "0")
     assert not native.available()
-    assert native.library() is None
-    status = native.status()
-    assert status.startswith("native step unavailable") and str(missing) in status
-    with pytest.raises(ConfigurationError, match="native step unavailable"):
-        native.NativeModel(puma.model)
-    _assert_python_with_reason(puma, status)
-    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").glob("*.so"))
-
-
-def test_an_empty_cache_is_not_built_and_says_how_to_build(fresh_library_state, tmp_path, puma):
-    mp = fresh_library_state
-    mp.setenv("PUMA_FUZZY_CACHE_DIR", str(tmp_path))
-    mp.delenv("PUMA_FUZZY_NATIVE", raising=False)
-    assert not native.available()
-    status = native.status()
-    assert status.startswith("native step not built; run `puma-fuzzy build-native`")
-    assert str(tmp_path) in status and str(native.library_path()) in status
-    _assert_python_with_reason(puma, status)
-
-
-def test_native_off_by_environment(fresh_library_state, puma):
-    mp = fresh_library_state
-    mp.setenv("PUMA_FUZZY_NATIVE", "0")
-    assert not native.available() and native.library() is None
     assert native.status() == "native step off (PUMA_FUZZY_NATIVE=0)"
-    with pytest.raises(ConfigurationError, match="PUMA_FUZZY_NATIVE=0"):
-        native.NativeModel(puma.model)
-    _assert_python_with_reason(puma, "native step off (PUMA_FUZZY_NATIVE=0)")
-    mp.setenv("PUMA_FUZZY_NATIVE", "1")
-    assert native.available()  # the built library is found again
-    assert native.status().startswith("native step built: ")
+    ctrl = pf.classical_ctc(puma)
+    res = pf.simulate(puma, ctrl, "paper", 0.02, 1e-3, **QUIET)
+    assert res.meta["engine"] == "python (native step off (PUMA_FUZZY_NATIVE=0))"
+    with pytest.raises(ConfigurationError, match="engine='compiled' does not apply"):
+        pf.simulate(puma, ctrl, "paper", 0.02, 1e-3, engine="compiled", **QUIET)
+    monkeypatch.setenv("PUMA_FUZZY_NATIVE", "1")
+    assert native.available()
+    assert native.status().startswith("generated dynamics ready: ")

@@ -129,9 +129,12 @@ class RobotDynamics:
         return self.inverse_dynamics(q, z, z, friction=False)
 
     def native_rows(self) -> Any:
-        """Return these models inside the native library, or why they cannot be (a string).
+        """Return these models' generated dynamics, or why they cannot be had (a string).
 
-        A :class:`~puma_fuzzy.model.native.NativeRows`, built once per process.
+        A :class:`~puma_fuzzy.model.native.NativeRows`, built once per process (the
+        structure's library is generated at its first use on the machine). A build that
+        fails warns once (:func:`~puma_fuzzy.model.native.fallback`) and the run goes on in
+        the Python loop.
         """
         if self._native is None:
             from . import native
@@ -139,7 +142,7 @@ class RobotDynamics:
             method = self.options.get("method", "auto")
             if method != "auto":
                 self._native = f"method={method!r} asks for the stacked Pinocchio models"
-            elif not native.available():
+            elif native.disabled():
                 self._native = native.status()
             elif self.friction.model != "sign":
                 self._native = f"friction model {self.friction.model!r} (compiled step: 'sign')"
@@ -149,12 +152,20 @@ class RobotDynamics:
                 if reason is not None:
                     self._native = reason
                 else:
-                    self._native = native.NativeRows.of(
-                        [r.model for r in self.robots],
-                        self.friction.Fv,
-                        self.friction.Fc,
-                        self._conv == pin.Convention.WORLD,
-                    )
+                    try:
+                        self._native = native.NativeRows.of(
+                            [r.model for r in self.robots],
+                            self.friction.Fv,
+                            self.friction.Fc,
+                            self._conv == pin.Convention.WORLD,
+                            name=self.name,
+                        )
+                    except native.NativeBuildError as exc:
+                        if isinstance(exc, native.cache.BuildInterrupted):
+                            raise
+                        self._native = native.fallback(str(exc))
+                    except ConfigurationError as exc:
+                        self._native = str(exc)
         return self._native
 
     def __repr__(self) -> str:

@@ -1,31 +1,41 @@
-r"""Pinocchio's RNEA and ABA called from compiled code: the library behind the compiled step.
+r"""Generated dynamics: Pinocchio's RNEA and ABA as straight-line C, for the compiled step.
 
-Python reaches Pinocchio through its bindings, about 1 us of call overhead per call. The
-compiled step (:mod:`~puma_fuzzy.sim.compiled_step`) calls Pinocchio's C++ API instead,
-through a small library built from ``native/pinocchio_step.cpp`` against the installed
-``pin`` wheel's headers (and Eigen's, from ``cmeel-eigen``). The library holds no dynamics of
-its own: it rebuilds a ``pin.Model`` from its numbers (joint types, axes, parents, placements,
-inertias, armature, gravity) and runs ``pinocchio::rnea`` and ``pinocchio::aba`` on it, bitwise
-equal to ``pin.rnea`` and ``pin.aba`` (tested).
+Pinocchio's recursive algorithms, compiled as templates, cost about 1.5 us per RNEA + ABA of
+a 3-joint arm here. Run once on ``casadi::SX`` symbols, the same algorithms leave the
+sequence of floating-point operations they perform, which casadi writes out as plain C:
+about 0.25 us for both. No dynamics are written by hand:
 
-The library is built once, on request (:func:`build`, ``puma-fuzzy build-native``; about a
-minute with g++), into ``$PUMA_FUZZY_CACHE_DIR`` (default ``~/.cache/puma_fuzzy``), keyed by
-the source, the pin version and the compiler. Without it every simulation runs the Python
-loop (the same numbers, slower). ``PUMA_FUZZY_NATIVE=0`` ignores a built library.
+1. **the generator** (``native/generator.cpp``, built once per machine and pin/casadi
+   version, about 40 s with g++) builds a Pinocchio model of a robot *structure* (joint types,
+   axes, parents, placements) on ``casadi::SX``, with the inertial parameters as symbols, and
+   runs ``pinocchio::rnea`` and ``pinocchio::aba`` on it;
+2. **one library per structure** (about 0.5-1.5 s with cc): its C code, compiled;
+   every plant of the structure (a batch of perturbed arms) shares it, with its own
+   parameter row :func:`parameters`:
+   ``p = [m, c, I_c (xx xy yy xz yz zz)] per joint, armature (nv), gravity (3)``.
 
-Models: joints with one degree of freedom (revolute or prismatic, about a frame axis or any
-axis) and nq = nv; anything else is reported by :func:`unsupported_reason` and runs in Python.
+Both are built at first use (a progress line says so) into ``$PUMA_FUZZY_CACHE_DIR``
+(default ``~/.cache/puma_fuzzy``), checked before they are used
+(:mod:`~puma_fuzzy.model.native_cache`), and agree with ``pin.rnea`` / ``pin.aba`` to about
+1e-14 relative (tested to 1e-12). Without a compiler, or when a build fails, the run goes on
+in the Python loop (Pinocchio's bindings, the same numbers to rounding, about 7x slower) and
+one warning names the slowdown and the fix. ``PUMA_FUZZY_NATIVE=0`` turns it off.
+
+Structures: joints with one degree of freedom (revolute or prismatic, about a frame axis or
+any axis), nq = nv, gravity without an angular part; :func:`unsupported_reason` names
+anything else (which runs in the Python loop).
 """
 
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import sys
-import tempfile
+import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,20 +47,27 @@ from numba import types
 from numba.extending import intrinsic
 
 from ..errors import ConfigurationError
+from . import native_cache as cache
+from .native_cache import NativeBuildError
 
 __all__ = [
+    "GeneratedDynamics",
     "NativeBuildError",
-    "NativeModel",
+    "NativeFallbackWarning",
     "NativeRows",
     "available",
     "build",
-    "library",
+    "disabled",
+    "dynamics_for",
+    "generator_path",
     "library_path",
+    "parameters",
     "status",
+    "structure_text",
     "unsupported_reason",
 ]
 
-SOURCE = Path(__file__).with_name("native") / "pinocchio_step.cpp"
+SOURCE = Path(__file__).with_name("native") / "generator.cpp"
 JOINT_CODES = {
     "JointModelRX": 0,
     "JointModelRY": 1,
@@ -69,27 +86,29 @@ DEFINES = (
     "BOOST_FUSION_INVOKE_MAX_ARITY=12",
     "NDEBUG",
 )
-FLAGS = ("-O3", "-std=c++17", "-shared", "-fPIC")
+GENERATOR_FLAGS = ("-O1", "-std=c++17")  # it runs once per structure: compile it fast
+LIBRARY_FLAGS = ("-O3", "-shared", "-fPIC")  # no -ffast-math: the operations stay Pinocchio's
+GENERATOR_SECONDS = 40  # announced build time of the generator on 2 cores (measured 33-46 s)
 
 
-class NativeBuildError(ConfigurationError):
-    """The native library could not be built (no compiler, no headers, a compile error)."""
+class NativeFallbackWarning(RuntimeWarning):
+    """The generated dynamics are unavailable: runs go on in the slower Python loop."""
 
 
-def cache_dir() -> Path:
-    """Where built libraries live: ``$PUMA_FUZZY_CACHE_DIR`` or ``~/.cache/puma_fuzzy``."""
-    env = os.environ.get("PUMA_FUZZY_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "puma_fuzzy"
+def disabled() -> bool:
+    """Tell whether ``PUMA_FUZZY_NATIVE=0`` turns the compiled step off."""
+    return os.environ.get("PUMA_FUZZY_NATIVE", "1") == "0"
 
 
-def _prefix() -> Path:
+# ---- toolchain ---------------------------------------------------------------------------
+def _pin_prefix() -> Path:
     """Return the cmeel prefix of the installed pin wheel (headers under include/)."""
     for parent in Path(pin.__file__).resolve().parents:
         if (parent / "include" / "pinocchio").is_dir():
             return parent
     raise NativeBuildError(
-        f"no Pinocchio headers next to {pin.__file__}; the native step needs the pin wheel "
-        "from PyPI (it ships include/pinocchio)"
+        f"no Pinocchio headers next to {pin.__file__}; the generated dynamics need the pin "
+        "wheel from PyPI (it ships include/pinocchio)"
     )
 
 
@@ -103,281 +122,489 @@ def _eigen_dir(prefix: Path) -> Path:
     )
 
 
-def _compiler() -> str:
-    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
-    if not cxx:
+def _casadi() -> tuple[str, Path]:
+    """Return casadi's version and the folder with its headers and libcasadi."""
+    try:
+        import casadi
+    except ImportError as exc:
         raise NativeBuildError(
-            "no C++ compiler found (tried $CXX, c++, g++); install one, e.g. apt-get install g++"
+            f"casadi does not import ({exc}); pip install casadi (a dependency of puma_fuzzy)"
+        ) from exc
+    root = Path(casadi.__file__).resolve().parent
+    if not (root / "include" / "casadi" / "casadi.hpp").is_file():
+        raise NativeBuildError(
+            f"the casadi package at {root} has no C++ headers; install the casadi wheel from "
+            "PyPI (pip install --force-reinstall casadi)"
         )
-    return cxx
+    return str(getattr(casadi, "__version__", "unknown")), root
 
 
-def _compiler_id(cxx: str) -> str:
-    try:
-        out = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise NativeBuildError(f"the C++ compiler {cxx!r} does not run: {exc}") from exc
-    return out.stdout.splitlines()[0] if out.stdout else cxx
+_TOOLS: dict[str, tuple[str, str] | None] = {}
 
 
-def library_path(cxx: str | None = None) -> Path:
-    """Return the library file for this source, pin version and compiler (built or not).
-
-    Worked out once per process and compiler (it runs ``c++ --version``).
-    """
-    cxx = cxx or _compiler()
-    known = _PATHS.get((cxx, str(cache_dir())))
-    if known is not None:
-        return known
-    key = hashlib.sha256(
-        "\n".join(
-            [SOURCE.read_text(), pin.__version__, _compiler_id(cxx), *DEFINES, *FLAGS]
-        ).encode()
-    ).hexdigest()[:16]
-    path = cache_dir() / f"pinocchio_step-{pin.__version__}-{key}.so"
-    _PATHS[(cxx, str(cache_dir()))] = path
-    return path
-
-
-_PATHS: dict[tuple[str, str], Path] = {}
+def _tool(kind: str) -> tuple[str, str] | None:
+    """(path, ``--version`` line) of the C++ (kind "c++") or C ("cc") compiler, or None."""
+    if kind not in _TOOLS:
+        env = "CXX" if kind == "c++" else "CC"
+        names = ("c++", "g++", "clang++") if kind == "c++" else ("cc", "gcc", "clang")
+        found = os.environ.get(env) or next(filter(None, map(shutil.which, names)), None)
+        ident = None
+        if found:
+            try:
+                out = subprocess.run([found, "--version"], capture_output=True, text=True,
+                                     timeout=60)  # fmt: skip
+                ident = (out.stdout.splitlines() or [""])[0] if out.returncode == 0 else None
+            except (OSError, subprocess.TimeoutExpired):
+                ident = None
+        _TOOLS[kind] = (found, ident) if found and ident else None
+    return _TOOLS[kind]
 
 
-def build(*, force: bool = False, quiet: bool = True) -> Path:
-    """Compile the native library (about a minute with g++) unless it is built; return its path.
+def _need(kind: str) -> tuple[str, str]:
+    tool = _tool(kind)
+    if tool is None:
+        name = "C++" if kind == "c++" else "C"
+        raise NativeBuildError(
+            f"no {name} compiler found (tried ${'CXX' if kind == 'c++' else 'CC'} and the usual "
+            "names on PATH); install one, e.g. apt-get install g++"
+        )
+    return tool
 
-    Safe to call from several processes at once: one compiles, the others wait for it.
 
-    Raises:
-        NativeBuildError: no compiler, no headers, or the compile failed (its message tail).
+def _platform_fields() -> list[str]:
+    return [
+        platform.system(),
+        platform.machine(),
+        f"python {sys.version_info[0]}.{sys.version_info[1]}",
+        f"pin {pin.__version__}",
+    ]
 
-    """
-    cxx = _compiler()
-    path = library_path(cxx)
-    if path.exists() and not force:
-        return path
-    prefix = _prefix()
+
+def _generator_base() -> str:
+    version, _ = _casadi()
+    return cache.key(SOURCE.read_text(), *_platform_fields(), f"casadi {version}",
+                     *DEFINES, *GENERATOR_FLAGS)  # fmt: skip
+
+
+def generator_path() -> Path:
+    """Return the generator executable for this machine (built or not)."""
+    tool = _tool("c++")
+    return cache.find("pf_codegen", _generator_base(), None if tool is None else cache.key(tool[1]))
+
+
+def build_generator(*, force: bool = False) -> Path:
+    """Compile the generator (about 40 s with g++) unless a whole one is cached; return it."""
+    cxx, ident = _need("c++")
+    prefix = _pin_prefix()
     eigen = _eigen_dir(prefix)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.parent / ".build.lock", "w") as lock:
-        try:
-            import fcntl
+    version, cas = _casadi()
+    path = cache.find("pf_codegen", _generator_base(), cache.key(ident))
+    if not force and cache.damage(path) is None:
+        return path
 
-            fcntl.flock(lock, fcntl.LOCK_EX)
-        except ImportError:  # pragma: no cover - not POSIX: no lock
-            pass
-        if path.exists() and not force:
-            return path
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)
-        os.close(fd)
-        cmd = [
-            cxx,
-            *FLAGS,
-            *(f"-D{d}" for d in DEFINES),
-            f"-I{prefix / 'include'}",
-            f"-I{eigen}",
-            str(SOURCE),
-            "-o",
-            tmp,
-        ]
-        if not quiet:
-            print(f"building the native step (once, about a minute): {path}", file=sys.stderr)
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            os.unlink(tmp)
-            tail = "\n".join(proc.stderr.strip().splitlines()[-15:])
-            raise NativeBuildError(
-                f"compiling {SOURCE.name} failed (exit {proc.returncode}):\n{tail}"
-            )
-        os.replace(tmp, path)
-    _LOADED.clear()
-    return path
+    def produce(tmp: Path) -> Path:
+        out = tmp / "pf_codegen"
+        cache.say(
+            f"building the dynamics generator from Pinocchio's templates (once per machine, "
+            f"about {GENERATOR_SECONDS} s on 2 cores) -> {path}"
+        )
+        t0 = time.perf_counter()
+        cache.run_tool(
+            [cxx, *GENERATOR_FLAGS, *(f"-D{d}" for d in DEFINES), f"-I{prefix / 'include'}",
+             f"-I{eigen}", f"-I{cas / 'include'}", str(SOURCE), "-o", str(out), f"-L{cas}",
+             "-lcasadi", f"-Wl,-rpath,{cas}"],
+            what=f"compiling {SOURCE.name}",
+        )  # fmt: skip
+        cache.say(f"built the dynamics generator in {time.perf_counter() - t0:.0f} s")
+        return out
+
+    meta = {"what": "generator", "compiler": ident, "casadi": version, "pin": pin.__version__}
+    return cache.publish(path, produce, meta, force=force)
 
 
-_LOADED: dict[str, Any] = {}
-
-
-def library() -> ctypes.CDLL | None:
-    """Return the loaded library, or None when it is not built (or ``PUMA_FUZZY_NATIVE=0``)."""
-    if os.environ.get("PUMA_FUZZY_NATIVE", "1") == "0":
-        return None
-    if "lib" in _LOADED:
-        return _LOADED["lib"]
-    lib = None
-    try:
-        path = library_path()
-    except NativeBuildError:
-        path = None
-    if path is not None and path.exists():
-        lib = ctypes.CDLL(str(path))
-        vp = ctypes.c_void_p
-        lib.pfs_new.restype = vp
-        lib.pfs_new.argtypes = [ctypes.c_int] + [vp] * 7
-        lib.pfs_free.argtypes = [vp]
-        lib.pfs_nv.restype = ctypes.c_int
-        lib.pfs_nv.argtypes = [vp]
-        lib.pfs_share_data.restype = ctypes.c_int
-        lib.pfs_share_data.argtypes = [vp, vp]
-        lib.pfs_rnea.argtypes = [vp] * 5
-        lib.pfs_aba.argtypes = [vp] * 5 + [ctypes.c_int]
-        _LOADED["rnea"] = ctypes.cast(lib.pfs_rnea, vp).value
-        _LOADED["aba"] = ctypes.cast(lib.pfs_aba, vp).value
-    _LOADED["lib"] = lib
-    return lib
-
-
-def available() -> bool:
-    """Tell whether the native library is built and loaded."""
-    return library() is not None
-
-
-def status() -> str:
-    """One line: where the library is, or why it is not used and how to build it."""
-    if os.environ.get("PUMA_FUZZY_NATIVE", "1") == "0":
-        return "native step off (PUMA_FUZZY_NATIVE=0)"
-    try:
-        path = library_path()
-    except NativeBuildError as exc:
-        return f"native step unavailable: {exc}"
-    if path.exists():
-        return f"native step built: {path}"
-    return f"native step not built; run `puma-fuzzy build-native` (writes {path})"
-
-
-def function_addresses() -> tuple[int, int]:
-    """Addresses of (rnea, aba) in the loaded library, for the compiled kernels."""
-    if library() is None:
-        raise ConfigurationError(status())
-    return int(_LOADED["rnea"]), int(_LOADED["aba"])
-
-
+# ---- structures and parameters -------------------------------------------------------------
 def unsupported_reason(model: pin.Model) -> str | None:
-    """Why the native library cannot hold ``model`` (None when it can); names the first joint."""
+    """Why no dynamics can be generated for ``model`` (None when they can); names the joint."""
     for j in range(1, model.njoints):
         kind = model.joints[j].shortname()
         if kind not in JOINT_CODES:
-            return f"joint {model.names[j]!r} is a {kind} (native step: revolute or prismatic only)"
+            return (
+                f"joint {model.names[j]!r} is a {kind} (generated dynamics: revolute or "
+                "prismatic joints only)"
+            )
     if model.nq != model.nv:  # pragma: no cover - every joint held has nq = nv = 1
         return f"nq = {model.nq} != nv = {model.nv} (a joint with a non-Euclidean configuration)"
+    if np.any(np.asarray(model.gravity.angular) != 0.0):
+        return "gravity has an angular part (generated dynamics: linear gravity only)"
     return None
 
 
-class NativeModel:
-    """A ``pin.Model`` rebuilt inside the native library (one model, its own data).
+def structure_text(model: pin.Model) -> str:
+    """Return the generator's input: joint count, then type, parent, axis, placement per joint.
 
-    Not picklable on purpose: a process rebuilds its own (the handle is an address).
+    Floats are written with ``repr`` (exact round trip), so equal structures give equal text.
+    """
+    reason = unsupported_reason(model)
+    if reason is not None:
+        raise ConfigurationError(f"no generated dynamics for this model: {reason}")
+    lines = [str(model.njoints - 1)]
+    for j in range(1, model.njoints):
+        code = JOINT_CODES[model.joints[j].shortname()]
+        axis = np.zeros(3)
+        if code in (3, 7):
+            axis = np.asarray(model.joints[j].extract().axis, dtype=np.float64)
+        M = model.jointPlacements[j]
+        nums = [*axis, *np.asarray(M.rotation).ravel(), *np.asarray(M.translation)]
+        lines.append(" ".join([str(code), str(model.parents[j]), *(repr(float(x)) for x in nums)]))
+    return "\n".join(lines) + "\n"
+
+
+def parameters(model: pin.Model) -> np.ndarray:
+    """Return the parameter row of ``model`` for its structure, shape (11 n_joints + 3,).
+
+    Per joint: mass (kg), centre of mass (m), rotational inertia about it (kg m^2: xx, xy, yy,
+    xz, yz, zz), in the joint frame; then the armature (kg m^2 or kg) and gravity (m/s^2).
+    """
+    rows = []
+    for Y in list(model.inertias)[1:]:
+        J = np.asarray(Y.inertia)  # about the centre of mass
+        rows.append([Y.mass, *np.asarray(Y.lever), J[0, 0], J[0, 1], J[1, 1], J[0, 2],
+                     J[1, 2], J[2, 2]])  # fmt: skip
+    return np.concatenate(
+        [np.ravel(rows), np.asarray(model.armature, float), np.asarray(model.gravity.linear)]
+    ).astype(np.float64)
+
+
+# ---- one structure's library ---------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class GeneratedDynamics:
+    """The generated RNEA and ABA of one structure, loaded (one per structure and process).
+
+    Attributes:
+        path: the library file.
+        nv, n_params: joint count and the length of a parameter row.
+        rnea_fn, aba_fn: addresses of ``pfg_rnea(p, q, v, a, tau)`` and
+            ``pfg_aba(p, q, v, tau, ddq, world)``, for the compiled kernels.
+
     """
 
-    def __init__(self, model: pin.Model):
-        lib = library()
-        if lib is None:
-            raise ConfigurationError(status())
-        reason = unsupported_reason(model)
-        if reason is not None:
-            raise ConfigurationError(f"the native step cannot hold this model: {reason}")
-        nj = model.njoints - 1
-        kinds = np.array([JOINT_CODES[model.joints[j].shortname()] for j in range(1, nj + 1)])
-        axes = np.zeros((nj, 3))
-        for j in range(1, nj + 1):
-            if kinds[j - 1] in (3, 7):
-                axes[j - 1] = np.asarray(model.joints[j].extract().axis, dtype=np.float64)
-        place = np.array(
-            [
-                np.concatenate([M.rotation.ravel(), M.translation])
-                for M in list(model.jointPlacements)[1:]
-            ]
-        ).reshape(nj, 12)
-        inert = np.array(
-            [
-                np.concatenate([[Y.mass], Y.lever, Y.inertia.ravel()])
-                for Y in list(model.inertias)[1:]
-            ]
-        ).reshape(nj, 13)
-        arrays = [
-            np.ascontiguousarray(kinds, dtype=np.int32),
-            np.ascontiguousarray(list(model.parents)[1:], dtype=np.int32),
-            np.ascontiguousarray(axes),
-            np.ascontiguousarray(place),
-            np.ascontiguousarray(inert),
-            np.ascontiguousarray(model.armature, dtype=np.float64),
-            np.ascontiguousarray(model.gravity.vector, dtype=np.float64),
-        ]
-        handle = lib.pfs_new(nj, *(a.ctypes.data for a in arrays))
-        if not handle:
-            raise ConfigurationError("the native library could not build this model")
-        self._lib = lib
-        self.handle = int(handle)
-        self.nv = int(model.nv)
+    path: Path
+    lib: ctypes.CDLL
+    nv: int
+    n_params: int
+    rnea_fn: int
+    aba_fn: int
 
-    def share_data(self, other: NativeModel) -> bool:
-        """Use ``other``'s Pinocchio Data from now on (same joints); tell whether it could."""
-        return bool(self._lib.pfs_share_data(self.handle, other.handle))
-
-    def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """M(q) a + C(q, v) v + G(q), N m, for one state (n,) (a check of the library)."""
+    def _call(self, fn: Any, p: np.ndarray, q: Any, v: Any, x: Any, *extra: int) -> np.ndarray:
+        args = [np.ascontiguousarray(y, dtype=np.float64) for y in (p, q, v, x)]
+        if args[0].shape != (self.n_params,) or any(a.shape != (self.nv,) for a in args[1:]):
+            raise ConfigurationError(
+                f"expected p of shape ({self.n_params},) and q, v, x of shape ({self.nv},); "
+                f"got {[a.shape for a in args]}"
+            )
         out = np.empty(self.nv)
-        x = [np.ascontiguousarray(y, dtype=np.float64) for y in (q, v, a)]
-        self._lib.pfs_rnea(self.handle, *(y.ctypes.data for y in x), out.ctypes.data)
+        fn(*(ctypes.c_void_p(a.ctypes.data) for a in args), ctypes.c_void_p(out.ctypes.data),
+           *extra)  # fmt: skip
         return out
 
-    def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, world: bool = True) -> np.ndarray:
-        """M(q)^-1 (tau - C(q, v) v - G(q)), rad/s^2, for one state (n,)."""
-        out = np.empty(self.nv)
-        x = [np.ascontiguousarray(y, dtype=np.float64) for y in (q, v, tau)]
-        self._lib.pfs_aba(self.handle, *(y.ctypes.data for y in x), out.ctypes.data, int(world))
-        return out
+    def rnea(self, p: np.ndarray, q: Any, v: Any, a: Any) -> np.ndarray:
+        """M(q) a + C(q, v) v + G(q), N m, for parameters p and one state (n,)."""
+        return self._call(self.lib.pfg_rnea, p, q, v, a)
 
-    def __del__(self) -> None:
-        lib = getattr(self, "_lib", None)
-        if lib is not None and self.__dict__.get("handle"):
-            lib.pfs_free(self.handle)
-            self.handle = 0
+    def aba(self, p: np.ndarray, q: Any, v: Any, tau: Any) -> np.ndarray:
+        """M(q)^-1 (tau - C(q, v) v - G(q)), rad/s^2, for parameters p and one state (n,)."""
+        return self._call(self.lib.pfg_aba, p, q, v, tau, 0)
 
     def __reduce__(self) -> Any:
-        raise TypeError("a NativeModel is a process-local handle; pickle the pin.Model instead")
+        raise TypeError("GeneratedDynamics is a process-local library; pickle the pin.Model")
+
+
+_LOADED: dict[str, GeneratedDynamics] = {}
+_FAILED: dict[str, str] = {}  # per structure key: why it could not be had (no retry per run)
+_WARNED: list[str] = []
+
+
+def _library_keys(text: str) -> tuple[str, str | None]:
+    tool = _tool("cc")
+    return cache.key(text, _generator_base(), *LIBRARY_FLAGS), (
+        None if tool is None else cache.key(tool[1])
+    )
+
+
+def library_path(model: pin.Model) -> Path:
+    """Return the cache file of the generated dynamics of ``model``'s structure (built or not)."""
+    base, cc = _library_keys(structure_text(model))
+    return cache.find("dyn", base, cc, ".so")
+
+
+def _load(path: Path, model: pin.Model) -> GeneratedDynamics:
+    """Load a whole library file and check it against Pinocchio at one state."""
+    reason = cache.damage(path)
+    if reason is not None:
+        raise NativeBuildError(reason)
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise NativeBuildError(f"{path} is not a generated dynamics library ({exc})") from exc
+    try:
+        dyn = _checked(lib, path, model)
+    except NativeBuildError:
+        _unload(lib)  # else dlopen would hand back this library for the rebuilt file
+        raise
+    return dyn
+
+
+def _unload(lib: ctypes.CDLL) -> None:
+    import _ctypes
+
+    _ctypes.dlclose(lib._handle)  # type: ignore[attr-defined]
+
+
+def _checked(lib: ctypes.CDLL, path: Path, model: pin.Model) -> GeneratedDynamics:
+    """Return the library's functions once its sizes and one RNEA match Pinocchio."""
+    try:
+        nv, n_params = int(lib.pfg_nv()), int(lib.pfg_n_params())
+        rnea_fn = ctypes.cast(lib.pfg_rnea, ctypes.c_void_p).value
+        aba_fn = ctypes.cast(lib.pfg_aba, ctypes.c_void_p).value
+    except AttributeError as exc:
+        raise NativeBuildError(f"{path} is not a generated dynamics library ({exc})") from exc
+    p = parameters(model)
+    if nv != model.nv or n_params != p.size or not rnea_fn or not aba_fn:
+        raise NativeBuildError(f"{path} is for another structure (nv {nv}, {n_params} parameters)")
+    lib.pfg_rnea.restype = None
+    lib.pfg_aba.restype = None
+    dyn = GeneratedDynamics(path, lib, nv, n_params, int(rnea_fn), int(aba_fn))
+    q = np.linspace(-0.7, 0.9, nv)
+    v = np.linspace(0.5, -0.3, nv)
+    a = np.linspace(1.0, 2.0, nv)
+    expected = pin.rnea(model, model.createData(), q, v, a)
+    got = dyn.rnea(p, q, v, a)
+    if not np.allclose(got, expected, rtol=1e-9, atol=1e-9 * (1 + np.abs(expected).max())):
+        raise NativeBuildError(f"{path} does not reproduce pin.rnea (a foreign or stale file)")
+    return dyn
+
+
+def _build_library(path: Path, text: str, name: str, force: bool) -> Path:
+    cc, ident = _need("cc")
+    generator = build_generator()
+    _, cas = _casadi()
+
+    def produce(tmp: Path) -> Path:
+        (tmp / "structure.txt").write_text(text)
+        t0 = time.perf_counter()
+        env = {**os.environ, "LD_LIBRARY_PATH": os.pathsep.join(
+            filter(None, [str(cas), os.environ.get("LD_LIBRARY_PATH")]))}  # fmt: skip
+        cache.run_tool([str(generator), str(tmp / "structure.txt"), str(tmp / "dyn.c")],
+                       what="generating the dynamics", env=env)  # fmt: skip
+        out = tmp / "dyn.so"
+        cache.run_tool([cc, *LIBRARY_FLAGS, str(tmp / "dyn.c"), "-o", str(out), "-lm"],
+                       what="compiling the generated dynamics")  # fmt: skip
+        cache.say(f"generated the dynamics of {name} in {time.perf_counter() - t0:.1f} s -> {path}")
+        return out
+
+    meta = {"what": "dynamics", "structure": text, "compiler": ident}
+    return cache.publish(path, produce, meta, force=force)
+
+
+def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -> GeneratedDynamics:
+    """Return the generated dynamics of ``model``'s structure, loaded (built first when needed).
+
+    A damaged cached file is rebuilt (with a compiler) or refused.
+
+    Raises:
+        ConfigurationError: the structure is not supported (:func:`unsupported_reason`).
+        NativeBuildError: no compiler, or the build failed; the message says what to do.
+
+    """
+    text = structure_text(model)
+    if text in _LOADED:
+        return _LOADED[text]
+    if text in _FAILED:
+        raise NativeBuildError(_FAILED[text])
+    try:
+        base, cc = _library_keys(text)
+        path = cache.find("dyn", base, cc, ".so")
+        reason = cache.damage(path)
+        if reason is not None:
+            if not build:
+                raise NativeBuildError(f"no usable generated dynamics: {reason}")
+            if path.exists():
+                if cc is None:
+                    raise NativeBuildError(
+                        f"the cached dynamics are damaged ({reason}) and no C compiler is on "
+                        "PATH to rebuild them"
+                    )
+                cache.say(f"the cached dynamics are damaged ({reason}); rebuilding")
+            path = _build_library(path, text, name, force=path.exists())
+        try:
+            dyn = _load(path, model)
+        except NativeBuildError as exc:
+            if not build or cc is None:
+                raise
+            cache.say(f"the cached dynamics are unusable ({exc}); rebuilding")
+            dyn = _load(_build_library(path, text, name, force=True), model)
+    except cache.BuildInterrupted:
+        raise
+    except NativeBuildError as exc:
+        _FAILED[text] = str(exc)
+        raise
+    _LOADED[text] = dyn
+    return dyn
+
+
+def fallback(reason: str) -> str:
+    """Warn once per process that runs go on in the Python loop, and why; return the reason."""
+    if not _WARNED:
+        _WARNED.append(reason)
+        warnings.warn(
+            "puma_fuzzy: the generated dynamics are unavailable, so simulations run in the "
+            f"Python loop (the same numbers, about 7x slower): {reason}. Fix: install a C/C++ "
+            "compiler (apt-get install g++), then run `puma-fuzzy build-native`.",
+            NativeFallbackWarning,
+            stacklevel=3,
+        )
+    return reason
+
+
+def _reset() -> None:
+    """Forget what this process loaded, built or warned (for tests that change the setup)."""
+    _LOADED.clear()
+    _FAILED.clear()
+    _WARNED.clear()
+    _TOOLS.clear()
+
+
+def available() -> bool:
+    """Tell whether the generated dynamics can be used (built, or buildable on this machine)."""
+    if disabled():
+        return False
+    try:
+        _casadi()
+        if cache.damage(generator_path()) is None:
+            return True
+        _need("c++")
+        _need("cc")
+    except NativeBuildError:
+        return False
+    return True
+
+
+def status() -> str:
+    """One line that tells the truth: built (and whole), damaged, buildable, or why not."""
+    if disabled():
+        return "native step off (PUMA_FUZZY_NATIVE=0)"
+    try:
+        _casadi()
+        path = generator_path()
+    except NativeBuildError as exc:
+        return f"generated dynamics unavailable: {exc}"
+    reason = cache.damage(path)
+    if reason is None:
+        n = len([p for p in cache.cache_dir().glob("dyn-*.so") if cache.damage(p) is None])
+        return f"generated dynamics ready: generator {path}; {n} structure(s) built"
+    if path.exists():
+        return f"generated dynamics damaged: {reason}; run `puma-fuzzy build-native --force`"
+    if _tool("c++") is None or _tool("cc") is None:
+        return (
+            "generated dynamics unavailable: no C/C++ compiler on PATH and nothing built; "
+            "install g++, then run `puma-fuzzy build-native`"
+        )
+    return (
+        "generated dynamics not built yet (built at first use, or `puma-fuzzy build-native`; "
+        f"writes {path})"
+    )
+
+
+def build(*, force: bool = False, quiet: bool = True) -> Path:
+    """Build the generator and the Puma 600's dynamics (what the paper's experiment uses).
+
+    ``force`` rebuilds both. Returns the generator's path.
+
+    Raises:
+        NativeBuildError: no compiler, no headers, or a build failed (its message tail).
+
+    """
+    path = build_generator(force=force)
+    from .puma import load_puma
+
+    robot = load_puma()
+    text = structure_text(robot.model)
+    _LOADED.pop(text, None)
+    _FAILED.pop(text, None)
+    base, cc = _library_keys(text)
+    lib = cache.find("dyn", base, cc, ".so")
+    if force or cache.damage(lib) is not None:
+        _build_library(lib, text, "the Puma 600", force=force or lib.exists())
+    dynamics_for(robot.model, name="the Puma 600")
+    if not quiet:
+        cache.say(status())
+    return path
 
 
 @dataclass(frozen=True, eq=False)
 class NativeRows:
-    """R native models for the rows of a batch (R = 1: one model for every row), with friction.
+    """The generated dynamics of the rows of a batch (one structure), with friction.
 
     Attributes:
-        handles: (R,) int64 addresses of the models.
+        params: (R, n_params) parameter rows (one per distinct model).
+        handles: (R,) int64 addresses of the rows' parameter rows (R = 1: one for every row).
         Fv, Fc: (R, n) viscous (N m s/rad) and dry (N m) friction coefficients.
-        world: 1 for ABA in the WORLD convention, 0 for LOCAL.
-        models: the NativeModel objects (kept alive with the handles).
+        world: kept for the kernels' call signature (the generated ABA has one convention).
+        rnea_fn, aba_fn: the structure's function addresses.
+        dynamics: the loaded library (kept alive with the addresses).
 
     """
 
+    params: np.ndarray
     handles: np.ndarray
     Fv: np.ndarray
     Fc: np.ndarray
     world: int
-    models: tuple[NativeModel, ...]
+    rnea_fn: int
+    aba_fn: int
+    dynamics: GeneratedDynamics
 
     @classmethod
-    def of(cls, models: list[pin.Model], Fv: np.ndarray, Fc: np.ndarray, world: bool) -> NativeRows:
-        """One native model per distinct pin.Model (repeated models share one).
+    def of(
+        cls, models: list[pin.Model], Fv: np.ndarray, Fc: np.ndarray, world: bool, name: str = ""
+    ) -> NativeRows:
+        """One parameter row per distinct pin.Model (repeated models share one).
 
-        The models share one Pinocchio Data where their joints agree (a batch of one arm):
-        the scratch of B rows stays in cache.
+        Raises:
+            ConfigurationError: the models are not of one structure, or not supported.
+            NativeBuildError: the generated dynamics could not be had.
+
         """
-        seen: dict[int, NativeModel] = {}
-        built = []
+        texts = {structure_text(m) for m in {id(m): m for m in models}.values()}
+        if len(texts) != 1:
+            raise ConfigurationError(
+                "the rows' models differ in structure (joints, axes or placements); the "
+                "generated dynamics serve one structure"
+            )
+        dyn = dynamics_for(models[0], name=name or "this robot")
+        index: dict[int, int] = {}
+        rows: list[np.ndarray] = []
         for m in models:
-            if id(m) not in seen:
-                seen[id(m)] = NativeModel(m)
-            built.append(seen[id(m)])
-        first = built[0]
-        for b in seen.values():
-            if b is not first:
-                b.share_data(first)
-        n = built[0].nv
+            if id(m) not in index:
+                index[id(m)] = len(rows)
+                rows.append(parameters(m))
+        params = np.ascontiguousarray(np.stack(rows))
+        stride = params.shape[1] * params.itemsize
+        handles = np.array(
+            [params.ctypes.data + index[id(m)] * stride for m in models], dtype=np.int64
+        )
+        if len(index) == 1:
+            handles = handles[:1]
+        n = dyn.nv
         return cls(
-            np.array([b.handle for b in built], dtype=np.int64),
+            params,
+            handles,
             np.ascontiguousarray(np.asarray(Fv, dtype=np.float64).reshape(-1, n)),
             np.ascontiguousarray(np.asarray(Fc, dtype=np.float64).reshape(-1, n)),
             int(world),
-            tuple(built),
+            dyn.rnea_fn,
+            dyn.aba_fn,
+            dyn,
         )
 
 

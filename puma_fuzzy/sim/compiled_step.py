@@ -59,14 +59,14 @@ class CompiledPlan:
     tau_lim: np.ndarray  # (n,), inf for no limit
     ctrl: Any  # NativeRows of the controller's model
     plant: Any  # NativeRows of the plants
-    fns: np.ndarray  # (2,) int64: rnea, aba addresses
+    fns: np.ndarray  # (2,) int64: the controller model's rnea, the plants' aba addresses
 
 
 def plan(loop: Any, engine: str) -> CompiledPlan | str:
     """Return the compiled step for ``loop``, or the reason it does not apply (a string)."""
     if engine == "python":
         return "engine='python'"
-    if not native.available():
+    if native.disabled():
         return native.status()
     if loop.sensor is not None:
         return "the compiled step has no sensor model (sensor=...)"
@@ -91,7 +91,7 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         tau_lim=np.ascontiguousarray(lim),
         ctrl=ctrl_rows,
         plant=plant_rows,
-        fns=np.array(native.function_addresses(), dtype=np.int64),
+        fns=np.array([ctrl_rows.rnea_fn, plant_rows.aba_fn], dtype=np.int64),
     )
 
 
