@@ -53,12 +53,14 @@ sys.path.insert(0, ROOT)
 
 import puma_fuzzy as pf  # noqa: E402
 
-TARGET_SINGLE = 150_000  # steps/s
+TARGET_SINGLE = 700_000  # steps/s (issue 19)
 TARGET_RATIO_FIXED = 1.3  # fuzzy time within 1.3x of fixed-gain time
-TARGET_VS_MUJOCO = 1.0  # faster than the MuJoCo Python loop
+TARGET_VS_MUJOCO = 15.0  # x the MuJoCo Python loop (issue 19)
 TARGET_VS_RTB = 10.0
-TARGET_BATCH = 1_000_000  # plant-steps/s, 1000 plants, 2 cores
-TARGET_SMALL = 800_000  # plant-steps/s, 192 rows, one process
+TARGET_BATCH = 2_500_000  # plant-steps/s, 1000 plants, 2 cores (issue 19)
+TARGET_VS_ROLLOUT = 2.5  # x mujoco.rollout of the same 1000 models, 2 threads (issue 19)
+TARGET_SMALL = 1_500_000  # plant-steps/s, 192 rows, one process (issue 19)
+TARGET_VS_C = 1.3  # our time within 1.3x of a C loop of the same step (issue 19)
 TARGET_EQUAL = 1e-12  # rad, batch vs single
 TARGET_MUJOCO_DEG = 1e-3  # deg, MuJoCo vs simulate
 
@@ -250,7 +252,7 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
                 _native_rows(fns[1], h, q, v, t, out, True, 0)
 
         rows = RobotDynamics.shared(robot, convention="local").native_rows()
-        fns = np.array(native.function_addresses(), dtype=np.int64)
+        fns = np.array([rows.rnea_fn, rows.aba_fn], dtype=np.int64)
         t_, o_ = np.empty((1, 3)), np.empty((1, 3))
         native_loop(10, fns, rows.handles, q, v, ad, t_, o_)
         best = 1e9
@@ -258,7 +260,7 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
             t0 = time.perf_counter()
             native_loop(reps * 5, fns, rows.handles, q, v, ad, t_, o_)
             best = min(best, (time.perf_counter() - t0) / (reps * 5))
-        out["us"]["rnea + aba from compiled code (native library)"] = best * 1e6
+        out["us"]["rnea + aba from compiled code (generated dynamics)"] = best * 1e6
     ctrl = pf.fuzzy_ctc(robot)
     for engine in ("python", "compiled"):
         pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False, engine=engine)
@@ -276,6 +278,117 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
     )
     out["us"]["python loop: rest (log, Euler, checks, metrics)"] = rest
     return out
+
+
+def case_c_loop(B: int, t_final: float, log: bool) -> dict:
+    """The fixed-gain CTC step in plain C with the same generated functions (``_c_step_peer.c``).
+
+    Same plants, reference, gains, friction and integrator as ``case_batch(gains="fixed")``
+    (B > 1, metrics only) or ``case_single("fixed")`` (B = 1, every step logged); the final
+    joint angles are checked against ``simulate_batch``'s.
+    """
+    import tempfile
+
+    from puma_fuzzy.model import native
+
+    nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
+    dyn = native.dynamics_for(nominal.model)
+    N = round(t_final / 1e-3)
+    t = np.arange(N + 1) * 1e-3
+    qd, vd, ad = pf.PaperTrajectory()(t)
+    ctrl = pf.classical_ctc(nominal)
+    n = 3
+    parts = [np.array([n, dyn.n_params], float), native.parameters(nominal.model),
+             nominal.viscous_friction, nominal.coulomb_friction]  # fmt: skip
+    for p in plants:
+        parts += [native.parameters(p.model), p.viscous_friction, p.coulomb_friction]
+    parts += [np.full(n, ctrl.Kp[0] if np.ndim(ctrl.Kp) else ctrl.Kp), np.full(n, 35.0)]
+    parts += [np.array([1e-3]), qd.ravel(), vd.ravel(), ad.ravel(), np.zeros(B * n)]
+    with tempfile.TemporaryDirectory() as tmp:
+        inp, exe = os.path.join(tmp, "in.bin"), os.path.join(tmp, "c_step")
+        np.concatenate([np.ravel(x) for x in parts]).astype(np.float64).tofile(inp)
+        subprocess.run(["cc", "-O3", "-o", exe, os.path.join(HERE, "_c_step_peer.c"), "-ldl",
+                        "-lm"], check=True)  # fmt: skip
+        best = 1e9
+        for _ in range(3):
+            out = subprocess.run([exe, str(dyn.path), inp, str(B), str(N), str(int(log))],
+                                 capture_output=True, text=True, check=True)  # fmt: skip
+            secs, checksum = (float(x) for x in out.stdout.split())
+            best = min(best, secs)
+    kw = dict(log_every=1) if log else dict(log_every=1, signals=("q",))
+    ours = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, progress=False, workers=1, **kw)
+    rate = B * N / best
+    return {
+        "case": f"c_loop_B{B}" + ("_logged" if log else ""),
+        "plants": B,
+        "steps_per_s" if B == 1 else "plant_steps_per_s": rate,
+        "wall_s": best,
+        "checksum_rel_diff": abs(checksum - float(ours.q[-1].sum())) / abs(checksum),
+    }
+
+
+def case_rollout(B: int, t_final: float, threads: int = 2) -> dict:
+    """``mujoco.rollout`` (C, open loop, Euler) of B distinct Puma models, ``threads`` threads.
+
+    Each model scales the URDF's link masses and inertias by its own factors (0.6..1.4); zero
+    applied torque (the arm falls under gravity), no contacts or constraints.
+    """
+    import copy
+
+    import mujoco
+    from mujoco import rollout
+
+    sys.path.insert(0, HERE)
+    from _mujoco_peer import load_model
+
+    base = load_model(1e-3)
+    rng = np.random.default_rng(3)
+    models = []
+    for _ in range(B):
+        m = copy.copy(base)
+        s = rng.uniform(0.6, 1.4, m.nbody)
+        m.body_mass[:] = base.body_mass * s
+        m.body_inertia[:] = base.body_inertia * s[:, None]
+        models.append(m)
+    datas = [mujoco.MjData(base) for _ in range(threads)]
+    nstep = round(t_final / 1e-3)
+    state0 = np.zeros((B, mujoco.mj_stateSize(base, mujoco.mjtState.mjSTATE_FULLPHYSICS)))
+    rollout.rollout(models, datas, state0, nstep=10, persistent_pool=True)  # warm
+    best = 1e9
+    for _ in range(3):
+        t0 = time.perf_counter()
+        state, _ = rollout.rollout(models, datas, state0, nstep=nstep, persistent_pool=True)
+        best = min(best, time.perf_counter() - t0)
+    assert np.isfinite(state).all()
+    return {
+        "case": f"mujoco_rollout_B{B}_t{threads}",
+        "plants": B,
+        "plant_steps_per_s": B * nstep / best,
+        "wall_s": best,
+    }
+
+
+def case_build(tmp_cache: str) -> dict:
+    """Seconds to build the generator and the Puma's library in an empty cache; load time."""
+    os.environ["PUMA_FUZZY_CACHE_DIR"] = tmp_cache
+    from puma_fuzzy.model import native
+
+    robot = pf.load_puma()
+    t0 = time.perf_counter()
+    native.build_generator()
+    t1 = time.perf_counter()
+    native.dynamics_for(robot.model)
+    t2 = time.perf_counter()
+    native._reset()
+    t3 = time.perf_counter()
+    native.dynamics_for(robot.model)  # a later process: check and load only
+    t4 = time.perf_counter()
+    return {
+        "case": "build",
+        "generator_s": t1 - t0,
+        "puma_library_s": t2 - t1,
+        "load_ms": (t4 - t3) * 1e3,
+    }
 
 
 def timeit_once(fn, reps: int) -> float:
@@ -403,6 +516,9 @@ CASES = {
     "breakdown": case_breakdown,
     "batch": case_batch,
     "engine": case_engine,
+    "c_loop": case_c_loop,
+    "rollout": case_rollout,
+    "build": case_build,
 }
 
 
@@ -533,12 +649,17 @@ def main() -> int:
         return 0
 
     quick = args.quick
+    import tempfile
+
     from puma_fuzzy.model import native
 
+    with tempfile.TemporaryDirectory() as tmp:  # the first-use cost, in an empty cache
+        build = _child("build", tmp_cache=tmp)
     try:
-        print(f"native library: {native.build(quiet=False)}")
+        native.build()
+        print(native.status())
     except native.NativeBuildError as exc:
-        print(f"native library not built ({exc}); every case runs the Python loop")
+        print(f"generated dynamics not built ({exc}); every case runs the Python loop")
     t_single = 2.0 if quick else 10.0
     B = 200 if quick else 1000
     t_batch = 2.0 if quick else 10.0  # the headline batch (Euler, fuzzy)
@@ -592,6 +713,7 @@ def main() -> int:
             lambda: _child("mujoco", gains="fuzzy", variant="inverse", t_final=ts, repeats=rep),
         ),
         ("rtb", lambda: _peer(args.rtb_python, ts, 3, rep)),
+        ("c_loop", lambda: _child("c_loop", B=1, t_final=ts, log=True)),
     ]
     runs = _rounds(specs, rounds, "steps_per_s")
     single = {label: _median(x, "steps_per_s") for label, x in runs.items()}
@@ -603,6 +725,7 @@ def main() -> int:
     ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
     ratios["compiled_vs_python"] = _ratio(runs, "fuzzy", "fuzzy_python", "steps_per_s")
+    ratios["single_fixed_time_over_c"] = _ratio(runs, "fixed", "c_loop", "steps_per_s", invert=True)
     # the same on CPU time (less sensitive to other processes taking the cores)
     ratios["cpu_fuzzy_over_fixed_time"] = _ratio(
         runs, "fuzzy", "fixed", "steps_per_cpu_s", invert=True
@@ -654,6 +777,7 @@ def main() -> int:
         ("fuzzy_rk4", lambda: _child("batch", B=B, t_final=t_rk4, integrator="rk4")),
         ("fuzzy_noise", lambda: _child("batch", B=B, t_final=t_var, noise=True)),
         ("user", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+        ("rollout", lambda: _child("rollout", B=B, t_final=t_rk4)),
     ]
     bruns = _rounds(bspecs, batch_rounds, "plant_steps_per_s")
     batch = {label: _median(x, "plant_steps_per_s") for label, x in bruns.items()}
@@ -663,6 +787,7 @@ def main() -> int:
     ratios["batch_fuzzy_over_fixed_time"] = _ratio(
         bruns, "fuzzy", "fixed", "plant_steps_per_s", invert=True
     )
+    ratios["batch_fuzzy_vs_rollout"] = _ratio(bruns, "fuzzy", "rollout", "plant_steps_per_s")
     logged = {}
     for log, check in (("q64", 4), ("float32", 0)):
         logged[log] = _child("batch", B=B, t_final=t_batch, log=log, check=check)
@@ -678,6 +803,9 @@ def main() -> int:
         (f"B={b}", lambda b=b: _child("batch", B=b, t_final=t_small, workers=1))
         for b in (24, 96, 192)
     ]
+    sspecs.append(("B=192 fixed", lambda: _child("batch", B=192, t_final=t_small, workers=1,
+                                                 gains="fixed")))  # fmt: skip
+    sspecs.append(("C loop B=192", lambda: _child("c_loop", B=192, t_final=t_small, log=False)))
     sspecs.append(
         (
             "B=192 python",
@@ -686,6 +814,9 @@ def main() -> int:
     )
     sruns = _rounds(sspecs, small_rounds, "plant_steps_per_s")
     small = {label: _median(x, "plant_steps_per_s") for label, x in sruns.items()}
+    ratios["small_fixed_time_over_c"] = _ratio(
+        sruns, "B=192 fixed", "C loop B=192", "plant_steps_per_s", invert=True
+    )
     for med in small.values():
         results.append(med)
         _print_median(med, "plant_steps_per_s")
@@ -716,7 +847,7 @@ def main() -> int:
     results.append({"case": "ratios", **ratios})
 
     # ---- verdicts -------------------------------------------------------------------------
-    print(f"targets (issue 9; load average now {os.getloadavg()[0]:.2f}):")
+    print(f"targets (issues 9, 19; load average now {os.getloadavg()[0]:.2f}):")
 
     def verdict(label: str, value, target: float | None, fmt: str, higher: bool = True) -> None:
         if value is None:
@@ -733,6 +864,14 @@ def main() -> int:
     sps, psps, n0 = "steps_per_s", "plant_steps_per_s", "{:,.0f}"
     verdict("single fuzzy CTC, Euler, steps/s", single["fuzzy"].get(sps), TARGET_SINGLE, n0)
     verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
+    verdict("  C loop of the fixed-gain step, steps/s", single["c_loop"].get(sps), None, n0)
+    verdict(
+        "  fixed-gain time / C loop time",
+        ratios["single_fixed_time_over_c"],
+        TARGET_VS_C,
+        "{:.2f}",
+        higher=False,
+    )
     verdict("  single fuzzy, Python loop, steps/s", single["fuzzy_python"].get(sps), None, n0)
     verdict("  compiled step / Python loop (x)", ratios["compiled_vs_python"], None, "{:.2f}")
     verdict(
@@ -744,7 +883,10 @@ def main() -> int:
     )
     verdict("  same on CPU time", ratios["cpu_fuzzy_over_fixed_time"], None, "{:.2f}")
     verdict("  MuJoCo step1/step2 loop, steps/s", single["mujoco"].get(sps), None, n0)
-    verdict("  fuzzy / MuJoCo step1/step2 loop (x)", ratios["fuzzy_vs_mujoco"], 1.0, "{:.2f}")
+    verdict(
+        "  fuzzy / MuJoCo step1/step2 loop (x)", ratios["fuzzy_vs_mujoco"], TARGET_VS_MUJOCO,
+        "{:.2f}",
+    )  # fmt: skip
     verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_mujoco"], None, "{:.2f}")
     verdict("  MuJoCo mj_inverse + mj_step loop, steps/s", single["mujoco_inv"].get(sps), None, n0)
     verdict(
@@ -772,6 +914,11 @@ def main() -> int:
         f"batch {B} plants, fuzzy Euler, plant-steps/s", batch["fuzzy"].get(psps), TARGET_BATCH, n0
     )
     verdict("  the same, Python loop", batch["fuzzy_python"].get(psps), None, n0)
+    verdict("  mujoco.rollout, 2 threads, open loop", batch["rollout"].get(psps), None, n0)
+    verdict(
+        "  fuzzy / mujoco.rollout (x)", ratios["batch_fuzzy_vs_rollout"], TARGET_VS_ROLLOUT,
+        "{:.2f}",
+    )  # fmt: skip
     verdict("  fixed gains", batch["fixed"].get(psps), None, n0)
     verdict("  fuzzy RK4", batch["fuzzy_rk4"].get(psps), None, n0)
     verdict("  fuzzy with measurement noise", batch["fuzzy_noise"].get(psps), None, n0)
@@ -789,6 +936,19 @@ def main() -> int:
     for label, med in small.items():
         target = TARGET_SMALL if label == "B=192" else None
         verdict(f"small batch {label}, workers=1, plant-steps/s", med.get(psps), target, n0)
+    verdict(
+        "  B=192 fixed-gain time / C loop time",
+        ratios["small_fixed_time_over_c"],
+        TARGET_VS_C,
+        "{:.2f}",
+        higher=False,
+    )
+    if "error" in build:
+        print(_line(build))
+    else:
+        verdict("first use: build the generator (s)", build["generator_s"], None, "{:.1f}")
+        verdict("  then the Puma's library (s)", build["puma_library_s"], None, "{:.2f}")
+        verdict("  a later process: check + load (ms)", build["load_ms"], None, "{:.1f}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -527,8 +527,11 @@ def test_interrupt_keeps_what_was_computed(puma, plants, mode):
         with pytest.warns(RuntimeWarning, match="interrupted"):
             part = simulate_batch(plants, ctrl, "paper", T_FINAL, DT, **kw)
     assert part.interrupted and part.n_steps == 249 and part.t.size == 250
-    np.testing.assert_array_equal(part.q, full.q[:250])
-    np.testing.assert_array_equal(part.tau, full.tau[:250])
+    # the interrupting scheduler runs in the Python loop, the full run compiled: rounding apart
+    np.testing.assert_allclose(part.q, full.q[:250], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        part.tau, full.tau[:250], rtol=0, atol=1e-12 * np.abs(full.tau).max()
+    )
     assert np.isfinite(part.metrics["iae"]).all()
 
 
