@@ -234,9 +234,24 @@ def unsupported_reason(model: pin.Model) -> str | None:
             )
     if model.nq != model.nv:  # pragma: no cover - every joint held has nq = nv = 1
         return f"nq = {model.nq} != nv = {model.nv} (a joint with a non-Euclidean configuration)"
-    if np.any(np.asarray(model.gravity.angular) != 0.0):
+    g = model.gravity.angular
+    if g[0] != 0.0 or g[1] != 0.0 or g[2] != 0.0:
         return "gravity has an angular part (generated dynamics: linear gravity only)"
     return None
+
+
+def _structure(model: pin.Model) -> tuple[list[int], list[int], np.ndarray]:
+    """Joint codes, parents and the (n_joints, 15) axes and placements of a supported model."""
+    nj = model.njoints - 1
+    codes = [JOINT_CODES[model.joints[j].shortname()] for j in range(1, nj + 1)]
+    numbers = np.zeros((nj, 15))
+    for k, M in enumerate(list(model.jointPlacements)[1:]):
+        H = M.homogeneous
+        numbers[k, 3:12] = H[:3, :3].ravel()
+        numbers[k, 12:] = H[:3, 3]
+        if codes[k] in (3, 7):
+            numbers[k, :3] = model.joints[k + 1].extract().axis
+    return codes, list(model.parents)[1:], numbers
 
 
 def structure_text(model: pin.Model) -> str:
@@ -247,16 +262,19 @@ def structure_text(model: pin.Model) -> str:
     reason = unsupported_reason(model)
     if reason is not None:
         raise ConfigurationError(f"no generated dynamics for this model: {reason}")
-    lines = [str(model.njoints - 1)]
-    for j in range(1, model.njoints):
-        code = JOINT_CODES[model.joints[j].shortname()]
-        axis = np.zeros(3)
-        if code in (3, 7):
-            axis = np.asarray(model.joints[j].extract().axis, dtype=np.float64)
-        M = model.jointPlacements[j]
-        nums = [*axis, *np.asarray(M.rotation).ravel(), *np.asarray(M.translation)]
-        lines.append(" ".join([str(code), str(model.parents[j]), *(repr(float(x)) for x in nums)]))
+    codes, parents, numbers = _structure(model)
+    lines = [str(len(codes))]
+    for code, parent, row in zip(codes, parents, numbers, strict=True):
+        lines.append(" ".join([str(code), str(parent), *(repr(float(x)) for x in row)]))
     return "\n".join(lines) + "\n"
+
+
+def _same_structure(ref: tuple[list[int], list[int], np.ndarray], model: pin.Model) -> bool:
+    codes, parents, numbers = _structure(model)
+    return codes == ref[0] and parents == ref[1] and np.array_equal(numbers, ref[2])
+
+
+_SYM = np.array([0, 1, 4, 2, 5, 8])  # xx, xy, yy, xz, yz, zz of a row-major 3x3
 
 
 def parameters(model: pin.Model) -> np.ndarray:
@@ -265,14 +283,16 @@ def parameters(model: pin.Model) -> np.ndarray:
     Per joint: mass (kg), centre of mass (m), rotational inertia about it (kg m^2: xx, xy, yy,
     xz, yz, zz), in the joint frame; then the armature (kg m^2 or kg) and gravity (m/s^2).
     """
-    rows = []
-    for Y in list(model.inertias)[1:]:
-        J = np.asarray(Y.inertia)  # about the centre of mass
-        rows.append([Y.mass, *np.asarray(Y.lever), J[0, 0], J[0, 1], J[1, 1], J[0, 2],
-                     J[1, 2], J[2, 2]])  # fmt: skip
-    return np.concatenate(
-        [np.ravel(rows), np.asarray(model.armature, float), np.asarray(model.gravity.linear)]
-    ).astype(np.float64)
+    nj = model.njoints - 1
+    out = np.empty(11 * nj + 3)
+    rows = out[: 10 * nj].reshape(nj, 10)
+    for k, Y in enumerate(list(model.inertias)[1:]):
+        rows[k, 0] = Y.mass
+        rows[k, 1:4] = Y.lever
+        rows[k, 4:] = Y.inertia.ravel()[_SYM]
+    out[10 * nj : 11 * nj] = model.armature
+    out[11 * nj :] = model.gravity.linear
+    return out
 
 
 # ---- one structure's library ---------------------------------------------------------------
@@ -575,13 +595,14 @@ class NativeRows:
             NativeBuildError: the generated dynamics could not be had.
 
         """
-        texts = {structure_text(m) for m in {id(m): m for m in models}.values()}
-        if len(texts) != 1:
+        dyn = dynamics_for(models[0], name=name or "this robot")
+        first = _structure(models[0])
+        distinct = {id(m): m for m in models[1:] if m is not models[0]}
+        if not all(_same_structure(first, m) for m in distinct.values()):
             raise ConfigurationError(
                 "the rows' models differ in structure (joints, axes or placements); the "
                 "generated dynamics serve one structure"
             )
-        dyn = dynamics_for(models[0], name=name or "this robot")
         index: dict[int, int] = {}
         rows: list[np.ndarray] = []
         for m in models:
