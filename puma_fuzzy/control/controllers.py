@@ -81,7 +81,7 @@ def _pd_command(q, v, qd, vd, ad, Kp, Kv):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def pd_command_into(q, v, qd, vd, ad, Kp, Kv, out):  # pragma: no cover - compiled
     """:func:`_pd_command` written into ``out`` (B, n)."""
     one_p = Kp.shape[0] == 1

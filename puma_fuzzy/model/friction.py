@@ -94,7 +94,7 @@ def sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def sign_friction_into(fv, fc, v, tau, sign, out):  # pragma: no cover - compiled
     """:func:`sign_friction` written into ``out`` (B, n) (which may be ``tau`` itself)."""
     fv2 = fv.reshape(-1, v.shape[1])

@@ -102,7 +102,7 @@ def _placeholder_parts() -> tuple:
     return f, i, f, i, f, 0, scratch, scratch
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _native_rows(fn, handles, q, v, x, out, aba, world):  # pragma: no cover - compiled
     """Row b of out (B, n) = RNEA(q, v, x) or, with aba, ABA(q, v, x) on model handles[b].
 
@@ -124,7 +124,7 @@ def _native_rows(fn, handles, q, v, x, out, aba, world):  # pragma: no cover - c
             native.call_rnea(fn, h, qp, vp, xp, op)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rows_into(X, i, out):  # pragma: no cover - compiled
     """Row i of a (G, n) grid into every row of out (B, n)."""
     for b in range(out.shape[0]):
@@ -132,7 +132,7 @@ def _rows_into(X, i, out):  # pragma: no cover - compiled
             out[b, j] = X[i, j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv, c_fc,
          qm, vm, qd, vd, ad, tau, w):  # fmt: skip
     """Write the controller's torque into tau and its gains into w[1], w[2] ((B, n)); status.
@@ -243,7 +243,7 @@ def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad
     return CHUNK_END
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
     """Write q + dt/6 sum_v into qn, v + dt/6 sum_a into vn; tell whether all are inside lim."""
     h6 = dt / 6
