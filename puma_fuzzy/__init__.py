@@ -84,7 +84,7 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'puma_fuzzy' has no attribute {name!r}")
 
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     # errors

@@ -13,6 +13,11 @@ import warnings
 from types import ModuleType
 from typing import Any
 
+MOVED_IN = "0.2.0"
+"""The release that moved the modules."""
+REMOVED_IN = "0.3.0"
+"""The release that removes the old module paths (and every other deprecated name)."""
+
 #: old module (0.1) -> where it lives now
 MOVED = {
     "batch": "puma_fuzzy.sim.batch",
@@ -37,8 +42,8 @@ MOVED = {
 
 def _warn(old: str, new: str) -> None:
     warnings.warn(
-        f"puma_fuzzy.{old} moved to {new} in 0.2; import it from there (the old path will be "
-        "removed)",
+        f"puma_fuzzy.{old} moved to {new} in {MOVED_IN}; import it from there (the old path is "
+        f"removed in {REMOVED_IN})",
         DeprecationWarning,
         stacklevel=3,
     )

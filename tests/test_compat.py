@@ -35,3 +35,38 @@ def test_old_module_named_like_a_function_keeps_the_function(old):
     assert callable(getattr(puma_fuzzy, old)) and not isinstance(
         getattr(puma_fuzzy, old), type(mod)
     )
+
+
+def test_deprecations_name_the_release_that_removes_them(puma):
+    from puma_fuzzy._compat import REMOVED_IN
+
+    assert REMOVED_IN == "0.3.0"
+    sys.modules.pop("puma_fuzzy.batch", None)
+    with pytest.warns(DeprecationWarning, match=r"removed in 0\.3\.0"):
+        importlib.import_module("puma_fuzzy.batch")
+    removed = r"quiet.*deprecated since 0\.2\.0 and removed in 0\.3\.0"
+    with pytest.warns(DeprecationWarning, match=removed):
+        puma_fuzzy.simulate(
+            puma,
+            puma_fuzzy.classical_ctc(puma),
+            puma_fuzzy.PaperTrajectory(),
+            0.01,
+            1e-3,
+            quiet=True,
+        )
+
+
+def test_version_is_0_2_0_in_the_package_the_metadata_file_and_the_cli(capsys):
+    import re
+    from pathlib import Path
+
+    from puma_fuzzy.cli import main
+
+    pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+    declared = re.search(r'^version = "([^"]+)"', pyproject.read_text(), re.MULTILINE)
+    assert declared is not None and declared.group(1) == puma_fuzzy.__version__
+    assert puma_fuzzy.__version__ == "0.2.0"
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.strip() == "puma-fuzzy 0.2.0"

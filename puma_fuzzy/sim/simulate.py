@@ -17,6 +17,7 @@ import warnings
 from dataclasses import replace
 from typing import Any
 
+from .._compat import REMOVED_IN
 from ..errors import ConfigurationError, DivergenceError
 from ..results.batch_result import BatchInterrupted, SimulationInterrupted
 from ..results.result import SimulationResult
@@ -79,7 +80,7 @@ def simulate(
         engine: ``"auto"``, ``"python"`` or ``"compiled"``: see
             :func:`~puma_fuzzy.simulate_batch` (the compiled step where it applies).
         meta: extra metadata stored in the result (e.g. the scenario name).
-        quiet: deprecated, use ``progress=False``.
+        quiet: deprecated since 0.2.0, removed in 0.3.0; use ``progress=False``.
 
     Returns:
         :class:`~puma_fuzzy.results.result.SimulationResult` with N + 1 samples.
@@ -97,7 +98,8 @@ def simulate(
     """
     if quiet is not None:
         warnings.warn(
-            "simulate(quiet=...) is deprecated; use progress=False (the name simulate_batch uses)",
+            f"simulate(quiet=...) is deprecated since 0.2.0 and removed in {REMOVED_IN}; use "
+            "progress=False (the name simulate_batch uses)",
             DeprecationWarning,
             stacklevel=2,
         )
