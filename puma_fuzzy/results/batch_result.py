@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from .._validation import finite_array
 from ..errors import ConfigurationError, InputError
 from .metrics import Metrics
 from .result import SimulationResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["BatchInterrupted", "BatchResult", "METRIC_NAMES", "SIGNALS", "SimulationInterrupted"]
 
@@ -263,6 +266,26 @@ class BatchResult:
             interrupted=any(r.interrupted for r in parts),
             meta=meta,
         )
+
+    # ---- figures (matplotlib imported here, on demand: the result stays a value) ----
+    def plot(self, **options: Any) -> Figure:
+        """Tracking-error envelope over the plants, one panel per joint; returns the Figure.
+
+        Min-max and 5-95 % bands and the median of q_d - q (degrees by default); needs ``q``
+        logged. ``options``: those of :func:`~puma_fuzzy.viz.batch_plots.plot_error_envelope`
+        (``percentiles``, ``degrees``, ``ax``).
+        """
+        from ..viz.batch_plots import plot_error_envelope
+
+        return plot_error_envelope(self, **options)
+
+    def plot_metric_distributions(self, *args: Any, **options: Any) -> Figure:
+        """Histograms of metrics over the plants; see
+        :func:`~puma_fuzzy.viz.batch_plots.plot_metric_distributions`.
+        """  # noqa: D205
+        from ..viz.batch_plots import plot_metric_distributions
+
+        return plot_metric_distributions(self, *args, **options)
 
     def memory_bytes(self) -> int:
         """Bytes held by the logged arrays."""

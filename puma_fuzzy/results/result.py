@@ -18,12 +18,15 @@ import zipfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._files import atomic_write
 from ..errors import InputError, MissingDependencyError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["FORMAT_VERSION", "SimulationResult"]
 
@@ -145,6 +148,37 @@ class SimulationResult:
         return SimulationResult(
             **{name: getattr(self, name)[:k] for name in ARRAY_FIELDS}, meta=self.meta
         )
+
+    # ---- figures (matplotlib imported here, on demand: the result stays a value) ----
+    def plot(self, **options: Any) -> Figure:
+        """Draw the paper's Figure 3 of this run: q_d and q (top), the error and band (bottom).
+
+        One column per joint, degrees by default; returns the matplotlib ``Figure`` (it shows
+        inline in a notebook). ``options`` are those of
+        :func:`~puma_fuzzy.viz.plotting.plot_figure3` (``joints``, ``units``, ``t_max``,
+        ``title``, ``band``). To overlay several runs, pass them to that function.
+        """
+        from ..viz.plotting import plot_figure3
+
+        return plot_figure3(self, **options)
+
+    def plot_gains(self, **options: Any) -> Figure:
+        """Draw Kp(t) (1/s^2) and Kv(t) (1/s) per joint; returns the Figure.
+
+        See :func:`~puma_fuzzy.viz.plotting.plot_gains`.
+        """
+        from ..viz.plotting import plot_gains
+
+        return plot_gains(self, **options)
+
+    def plot_torques(self, **options: Any) -> Figure:
+        """Draw tau(t) per joint (N m); returns the Figure.
+
+        See :func:`~puma_fuzzy.viz.plotting.plot_torques` (``tau_max``: effort-limit lines).
+        """
+        from ..viz.plotting import plot_torques
+
+        return plot_torques(self, **options)
 
     # ---- save / load -------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:

@@ -93,6 +93,10 @@ class MonteCarloResult:
             "metrics": {k: v.tolist() for k, v in pct.items()},
         }
 
+    def plot(self, **kwargs: Any) -> Any:
+        """Draw the tracking-error envelope over the plants (:meth:`BatchResult.plot`)."""
+        return plot_error_envelope(self.batch, **kwargs)
+
     def plot_error_envelope(self, **kwargs: Any) -> Any:
         """See :func:`plot_error_envelope`."""
         return plot_error_envelope(self.batch, **kwargs)

@@ -193,6 +193,15 @@ class Evaluation:
             "n": int(d.size),
         }
 
+    def plot(self, terms: Any = None) -> Any:
+        """Cost and terms per condition as bars; returns the matplotlib Figure.
+
+        See :func:`~puma_fuzzy.viz.study_plots.plot_evaluation` (``terms``: which to show).
+        """
+        from ..viz.study_plots import plot_evaluation
+
+        return plot_evaluation(self, terms)
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
         return {
@@ -281,6 +290,19 @@ class TuningResult:
                 out.append(t)
                 best_y = t["terms"][y]
         return out
+
+    def plot_front(self, x: str = "ise", y: str = "variation_rate") -> Any:
+        """Every trial in the terms (``x``, ``y``), the front and the winner; the Figure.
+
+        See :func:`~puma_fuzzy.viz.study_plots.plot_tuning_front`.
+        """
+        from ..viz.study_plots import plot_tuning_front
+
+        return plot_tuning_front(self, x, y)
+
+    def plot(self, x: str = "ise", y: str = "variation_rate") -> Any:
+        """Draw the figure of :meth:`plot_front` (every result object has a ``plot()``)."""
+        return self.plot_front(x, y)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict with every number."""

@@ -1,4 +1,11 @@
-"""Figures of the tuned study: Pareto fronts per family and held-out costs with intervals."""
+"""Figures of tuning: one run's trials and front, one evaluation, the study's fronts and costs.
+
+- :func:`plot_tuning_front`: every trial of a :class:`~puma_fuzzy.studies.tune.TuningResult`
+  in two cost terms, its non-dominated front and the winner (``TuningResult.plot_front``);
+- :func:`plot_evaluation`: cost and terms per condition of an
+  :class:`~puma_fuzzy.studies.tune.Evaluation` (``Evaluation.plot``);
+- :func:`plot_fronts`, :func:`plot_held_out`: the tuned study's report.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +14,130 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_fronts", "plot_held_out", "write_study_figures"]
+__all__ = [
+    "TERM_LABELS",
+    "plot_evaluation",
+    "plot_fronts",
+    "plot_held_out",
+    "plot_tuning_front",
+    "write_study_figures",
+]
+
+TERM_LABELS: dict[str, tuple[str, str]] = {
+    "ise": ("integral of squared error (ISE)", "rad^2 s"),
+    "iae": ("integral of |error| (IAE)", "rad s"),
+    "rms_error": ("RMS tracking error", "rad"),
+    "rms_torque": ("RMS torque", "N m"),
+    "variation_rate": ("torque variation rate", "N m/s"),
+    "noise_torque": ("torque added by the measurement", "N m"),
+    "settling_time": ("settling time", "s"),
+    "peak_torque": ("peak |torque|", "N m"),
+}
+"""Cost term -> (plain-words name, SI unit) for axis labels (:mod:`~puma_fuzzy.studies.cost`)."""
+
+
+def _term_label(term: str, summed: bool = True) -> str:
+    name, unit = TERM_LABELS.get(term, (term, ""))
+    where = ", summed over the joints" if summed else ""
+    return f"{name}{where} ({unit})" if unit else f"{name}{where}"
+
+
+def plot_tuning_front(result: Any, x: str = "ise", y: str = "variation_rate") -> Any:
+    """Every trial of a tuning run in (``x``, ``y``), the non-dominated front and the winner.
+
+    Feasible trials are dots, infeasible ones crosses; the front
+    (:meth:`~puma_fuzzy.studies.tune.TuningResult.front`, both terms minimised) is a step
+    line; the best candidate (lowest cost) is a star. Axes are logarithmic when every value
+    shown is positive. Returns the Figure.
+    """
+    import matplotlib.pyplot as plt
+
+    front = result.front(x, y)  # checks the term names
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), layout="constrained")
+    ok = np.array([[t["terms"][x], t["terms"][y]] for t in result.trials if t["feasible"]])
+    bad = np.array([[t["terms"][x], t["terms"][y]] for t in result.trials if not t["feasible"]])
+    bad = bad[np.isfinite(bad).all(axis=1)] if bad.size else bad
+    if ok.size:
+        ax.plot(ok[:, 0], ok[:, 1], "o", color="0.55", ms=4, alpha=0.7,
+                label=f"feasible trials ({len(ok)})")  # fmt: skip
+    if bad.size:
+        ax.plot(bad[:, 0], bad[:, 1], "x", color="C3", ms=5, alpha=0.7,
+                label=f"infeasible trials ({len(bad)})")  # fmt: skip
+    if front:
+        pts = np.array([[t["terms"][x], t["terms"][y]] for t in front])
+        ax.step(pts[:, 0], pts[:, 1], where="post", color="C0", lw=1.5,
+                label=f"non-dominated front ({len(front)})")  # fmt: skip
+        ax.plot(pts[:, 0], pts[:, 1], "o", color="C0", ms=5)
+    feasible = [t for t in result.trials if t["feasible"]]
+    if feasible:
+        best = min(feasible, key=lambda t: t["value"])
+        ax.plot(best["terms"][x], best["terms"][y], "*", color="C1", ms=14, mec="k",
+                label=f"best: cost {best['value']:.4g}")  # fmt: skip
+    shown = np.vstack([a for a in (ok, bad) if a.size]) if (ok.size or bad.size) else ok
+    if shown.size and (shown > 0).all():
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel(_term_label(x))
+    ax.set_ylabel(_term_label(y))
+    sampler = result.settings.get("sampler")
+    how = f", {sampler}" if sampler else ""
+    ax.set_title(f"Tuning '{result.family}': {len(result.trials)} trials{how}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_evaluation(evaluation: Any, terms: Any = None) -> Any:
+    """Cost and terms of one controller per condition (bars), the mean as a dashed line.
+
+    ``terms``: the terms to show (default: every term that is not zero on all conditions).
+    Diverged conditions are hatched red. Returns the Figure.
+    """
+    import matplotlib.pyplot as plt
+
+    from ..errors import ConfigurationError
+
+    if terms is None:
+        names = [k for k, v in evaluation.terms.items() if np.any(np.asarray(v) != 0)]
+    else:
+        names = [str(k) for k in terms]
+        unknown = [k for k in names if k not in evaluation.terms]
+        if unknown:
+            raise ConfigurationError(
+                f"unknown terms {unknown}; this evaluation has {sorted(evaluation.terms)}"
+            )
+    panels = [("cost", np.asarray(evaluation.cost), "cost of the condition alone")]
+    panels += [(k, np.asarray(evaluation.terms[k]), _term_label(k)) for k in names]
+    n_cols = min(3, len(panels))
+    n_rows = -(-len(panels) // n_cols)
+    fig = plt.figure(figsize=(4.2 * n_cols, 3.0 * n_rows), layout="constrained")
+    axes = fig.subplots(n_rows, n_cols, squeeze=False).ravel()
+    diverged = np.asarray(evaluation.diverged, dtype=bool)
+    x = np.arange(diverged.size)
+    for ax, (key, values, label) in zip(axes, panels, strict=False):
+        bars = ax.bar(x, np.where(np.isfinite(values), values, 0.0), color="C0")
+        for b, d in zip(bars, diverged, strict=True):
+            if d:
+                b.set_hatch("//")
+                b.set_color("C3")
+        mean = float(np.mean(values[np.isfinite(values)])) if np.isfinite(values).any() else 0
+        ax.axhline(mean, color="k", ls="--", lw=1.0, label=f"mean {mean:.4g}")
+        ax.set_title(key if key != "cost" else "cost per condition", fontsize=10)
+        ax.set_ylabel(label, fontsize=8)
+        ax.set_xlabel("condition", fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(True, axis="y", alpha=0.3)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    state = "feasible" if evaluation.feasible else "infeasible"
+    n_div = int(diverged.sum())
+    fig.suptitle(
+        f"Evaluation on '{evaluation.label}': {diverged.size} conditions, mean cost "
+        f"{float(np.mean(evaluation.cost)):.4g}, {state}"
+        + (f", {n_div} diverged (hatched)" if n_div else "")
+    )
+    return fig
+
 
 _LABELS = {
     "ise": ("ISE, relative to the classical CTC", None),
