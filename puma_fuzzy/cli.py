@@ -172,7 +172,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("animate", help="write a saved result as a standalone meshcat HTML page")
     p.add_argument("result", help="result file (.npz) from `puma-fuzzy simulate`")
     p.add_argument("--html", required=True, help="output HTML file")
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed factor")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="playback speed the page starts at: simulated seconds per second (the page's "
+        "speed choice changes it)",
+    )
+    p.add_argument(
+        "--once",
+        action="store_true",
+        help="stop at the last frame with a Replay button instead of playing over and over",
+    )
     return parser
 
 
@@ -405,7 +416,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         raise InputError(f"--html {args.html!r} must end in .html; e.g. {str(html) + '.html'!r}")
     check_output_path(html, "--html file")
     res = SimulationResult.load(args.result)
-    path = export(res, html, speed=args.speed)
+    path = export(res, html, speed=args.speed, loop=not args.once)
     print(f"wrote {path}")
     return 0
 

@@ -249,6 +249,16 @@ def test_live_viewer_draws_animates_and_closes(page, puma):
     )
 
 
+def advance_past(page, text: str, timeout: float = 15_000) -> None:
+    """Wait until the time readout shows something else than ``text``.
+
+    Software WebGL on a loaded machine can take a few hundred ms a frame: no fixed sleep.
+    """
+    page.wait_for_function(
+        "t => document.getElementById('pf-time').textContent !== t", arg=text, timeout=timeout
+    )
+
+
 def overlay_text(page) -> dict:
     return page.evaluate(
         """() => ({
@@ -271,7 +281,7 @@ def test_exported_page_explains_itself(page, puma, tmp_path):
     wait_for_scene(page, 4 * len(puma.visual_model.geometryObjects))
     page.wait_for_function("() => document.querySelectorAll('.pf-tag').length === 2")
     first = overlay_text(page)
-    page.wait_for_timeout(700)
+    advance_past(page, first["time"])
     second = overlay_text(page)
     page.screenshot(path=str(ARTIFACTS / "explained.png"))
     assert "CTC vs Fuzzy CTC" in first["title"]
@@ -288,7 +298,7 @@ def test_exported_page_explains_itself(page, puma, tmp_path):
     assert first["time"].startswith("t = ") and "playing" in first["time"]
     assert first["time"] != second["time"], "the time readout does not advance while playing"
     t1, t2 = (float(x["time"].split()[2]) for x in (first, second))
-    assert 0.3 < t2 - t1 < 3.0
+    assert 0.0 < (t2 - t1) % 4.0 < 3.0  # forward (it loops every 4 s)
     # Scrubbing while paused moves the readout too.
     frame_at(page, 2.5, "explained-t2.5")
     assert overlay_text(page)["time"].startswith("t = 2.50 s of 4.00 s (paused")
@@ -308,5 +318,81 @@ def test_live_page_has_the_overlay(page, puma):
             "() => document.getElementById('pf-time').textContent.startsWith('t = ')"
         )
         assert len(overlay_text(page)["legend"]) == 5
+        # The live viewer plays by itself too, with the page's own player.
+        page.wait_for_function("() => puma_fuzzy_player.state === 'playing'")
+        assert player_state(page)["controls"]
+        advance_past(page, player_state(page)["time"])
     finally:
         server.stop()
+
+
+def player_state(page) -> dict:
+    return page.evaluate(
+        """() => ({
+            state: puma_fuzzy_player.state,
+            loops: puma_fuzzy_player.loops,
+            time: document.getElementById("pf-time").textContent,
+            button: document.getElementById("pf-play").textContent,
+            controls: !document.getElementById("pf-controls").hidden,
+            scrub: Number(document.getElementById("pf-scrub").value),
+        })"""
+    )
+
+
+def readout_time(page) -> float:
+    return float(player_state(page)["time"].split()[2])
+
+
+def test_exported_page_plays_by_itself_and_has_its_own_player(page, puma, tmp_path):
+    """No click: it plays and loops; pause button, scrubber, speed, space bar, Replay."""
+    out = V.export_html(motion(puma.nq, seed=10, t_final=1.0), tmp_path / "player.html", puma)
+    page.goto(out.as_uri())
+    wait_for_scene(page, 2 * len(puma.visual_model.geometryObjects))
+    # It plays through the end and starts again without anyone touching the page.
+    page.wait_for_function("() => puma_fuzzy_player.loops >= 1", timeout=20_000)
+    first = player_state(page)
+    assert first["controls"] and first["state"] == "playing" and "Pause" in first["button"]
+    advance_past(page, first["time"])  # the readout goes on after a loop
+    assert player_state(page)["state"] == "playing"
+    assert "(playing, 1x speed)" in first["time"]
+    # The page's own button pauses it: the readout stands still.
+    page.click("#pf-play")
+    paused = player_state(page)
+    assert paused["state"] == "paused" and "Play" in paused["button"]
+    page.wait_for_timeout(300)
+    assert player_state(page)["time"] == paused["time"]
+    assert "(paused, 1x speed)" in paused["time"]
+    # The scrubber moves the arm and the readout.
+    before = frame_at(page, (t := readout_time(page)), "player-before-scrub")
+    target = 0.9 if t < 0.5 else 0.1  # of the clip's 1 s
+    box = page.locator("#pf-scrub").bounding_box()
+    page.mouse.click(box["x"] + target * box["width"], box["y"] + box["height"] / 2)
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    assert readout_time(page) == pytest.approx(target, abs=0.1)
+    assert player_state(page)["state"] == "paused"
+    after = np.asarray(
+        __import__("PIL.Image")
+        .Image.open(io.BytesIO(page.screenshot(path=str(ARTIFACTS / "player-after-scrub.png"))))
+        .convert("RGB")
+    )
+    assert changed(before, after, screen_box(page, ["meshcat", "robot"]))[0] > 1000
+    # A speed choice: the readout says it and meshcat's mixer runs at it.
+    page.select_option("#pf-speed", "0.25")
+    page.wait_for_function("() => document.getElementById('pf-time').textContent.includes('0.25x')")
+    assert page.evaluate("viewer.animator.mixer.timeScale") == pytest.approx(0.25)
+    # The space bar toggles play (focus on the page, not on a control).
+    page.evaluate("() => document.activeElement && document.activeElement.blur()")
+    page.keyboard.press("Space")
+    assert player_state(page)["state"] == "playing"
+    page.keyboard.press("Space")
+    assert player_state(page)["state"] == "paused"
+    # Loop off: it stops at the last frame and offers a replay.
+    page.click("#pf-loop")
+    page.evaluate("() => puma_fuzzy_player.seek(0.85)")
+    page.click("#pf-play")
+    page.wait_for_function("() => puma_fuzzy_player.state === 'ended'", timeout=10_000)
+    end = player_state(page)
+    assert end["time"].startswith("t = 1.00 s of 1.00 s (ended") and "Replay" in end["button"]
+    page.click("#pf-play")
+    again = player_state(page)
+    assert again["state"] == "playing" and readout_time(page) < 0.5

@@ -517,11 +517,31 @@ def test_cli_animate_writes_the_standalone_page(puma, tmp_path, capsys):
     assert expected.duration == pytest.approx(1.0)  # 0.5 s simulated at half speed
     blobs = text[text.index("var puma_fuzzy_scene = [") :].split("];")[0]
     assert blobs.count('"') == 2 * len(expected.recorded_commands())
+    assert '"loop": true' in _scene_overlay(text)
+    once = tmp_path / "once.html"
+    assert main(["animate", str(saved), "--html", str(once), "--once"]) == 0
+    assert '"loop": false' in _scene_overlay(once.read_text())
     assert main(["animate", str(saved), "--html", str(tmp_path / "run.png")]) == 2
     assert "must end in .html" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------- page overlay, floor
+
+
+def _scene_overlay(html: str) -> str:
+    """The overlay JSON inside an exported page (decoded from its meshcat commands)."""
+    import base64
+
+    import umsgpack
+
+    from puma_fuzzy.viz._page import OVERLAY_PROPERTY
+
+    blobs = html[html.index("var puma_fuzzy_scene = [") :].split("];")[0]
+    for b64 in blobs.split('"')[1::2]:
+        cmd = umsgpack.unpackb(base64.b64decode(b64))
+        if cmd.get("type") == "set_property" and cmd.get("property") == OVERLAY_PROPERTY:
+            return cmd["value"]
+    raise AssertionError("no overlay in the page")
 
 
 def _overlay(commands) -> dict:
@@ -548,6 +568,14 @@ def test_overlay_names_the_arms_and_the_time_settings(puma):
     html = viewer.static_html()
     assert "<title>puma600: CTC vs Fuzzy CTC, scenario &#x27;paper&#x27;</title>" in html
     assert 'id="pf-legend"' in html and 'id="pf-time"' in html
+    for control in ("pf-play", "pf-scrub", "pf-speed", "pf-loop"):  # the page's own player
+        assert f'id="{control}"' in html
+    assert info["loop"] is True and info["autoplay"] is True  # plays by itself, over and over
+    assert "Open Controls" not in info["subtitle"] and "Space bar" in info["hint"]
+    once = _overlay(
+        V.Viewer(live=False).animate(a, puma, loop=False, play=False).recorded_commands()
+    )
+    assert once["loop"] is False and once["autoplay"] is False
     single = V.Viewer(live=False).animate(a, puma, ghost=False, traces=False, title="mine")
     info = _overlay(single.recorded_commands())
     assert info["title"] == "mine" and [g["name"] for g in info["groups"]] == ["CTC"]

@@ -8,8 +8,9 @@ Scene layout (meshcat paths under ``/meshcat``), one group per shown result::
     <label>/trace_desired  end-effector path of q_d(t) (meshcat Line)
 
 Several results are placed side by side along the world y axis. Arms move on
-meshcat's own animation timeline (play / pause / time scrubber in the viewer's
-controls): scene time tau (s) maps to simulation time ``t = t0 + speed * tau``.
+meshcat's own animation timeline, which the page's own controls drive (it starts
+playing and loops; play / pause, a time scrubber, a speed choice, the space bar):
+scene time tau (s) maps to simulation time ``t = t0 + speed * tau``.
 
 Everything here runs without a server when ``live=False`` (the scene is recorded
 in-process and written as one HTML file that works offline from ``file://``).
@@ -663,11 +664,15 @@ class Viewer:
         play: bool = True,
         repetitions: int = 1,
         title: str | None = None,
+        loop: bool = True,
     ) -> Viewer:
         """Animate one result, or several side by side, on meshcat's timeline.
 
         The page shows, as HTML over the 3-D view, a title, a legend (arm, ghost of q_d,
-        traces), the simulation time while it plays and the name of each arm.
+        traces), the simulation time while it plays, the name of each arm, and a player:
+        play / pause (also the space bar), a time scrubber, a speed choice and a loop switch.
+        It starts playing when the page opens (``play``) and plays over and over
+        (``loop``), or stops at the last frame with a Replay button (``loop=False``).
 
         Args:
             results: a ``SimulationResult`` (t (T,) s, q and q_d (T, nq) rad) or a
@@ -681,9 +686,11 @@ class Viewer:
             ghost: draw the desired arm q_d(t) as a translucent ghost.
             traces: draw the end-effector paths of q(t) and q_d(t).
             spacing: distance (m) between arms side by side (default: from their reach).
-            play: start playing at once.
-            repetitions: times the clip plays.
+            play: start playing as soon as the page (or a browser of the live viewer) opens.
+            repetitions: times meshcat plays the clip before it counts as finished.
             title: the page's title (default: robot, controllers and scenario).
+            loop: play again from the start at the end (the page's loop switch starts on);
+                False stops at the last frame with a Replay button.
 
         Raises:
             InputError: a result does not fit the robot (shapes, NaN, times).
@@ -789,9 +796,11 @@ class Viewer:
             {
                 "title": title if title is not None else _default_title(robot, results, names),
                 "subtitle": (
-                    f"{len(results)} arms side by side, named above each. " if not single else ""
-                )
-                + "Play, pause and scrub: Open Controls > Animations.",
+                    f"{len(results)} arms side by side, named above each." if not single else ""
+                ),
+                "hint": "Space bar: play / pause. Drag the view to turn it, scroll to zoom.",
+                "loop": bool(loop),
+                "autoplay": bool(play),
                 "legend": _legend(robot, ghost, traces, len(results)),
                 "groups": [{"path": lab, "name": n} for lab, n in zip(labels, names, strict=True)],
                 "animated": True,
