@@ -78,9 +78,13 @@ _compat.install()
 
 
 def __getattr__(name: str) -> Any:
-    """Old module attributes of 0.1 (``pf.batch``, ``pf.viewer``, ...), with a warning."""
+    """Old module attributes of 0.1 (``pf.batch``, ...) with a warning; ``pf.explore``."""
     if name in _compat.MOVED:
         return _compat.module_attribute(name)
+    if name == "explore":  # the notebook gain explorer: ipywidgets, imported on first use
+        from .viz.explorer import explore
+
+        return explore
     raise AttributeError(f"module 'puma_fuzzy' has no attribute {name!r}")
 
 

@@ -1,0 +1,107 @@
+"""The notebook gain explorer: time from a slider change to the new figure and metrics.
+
+    python benchmarks/bench_explorer.py [--changes N] [--json FILE]
+
+A change re-runs the classical CTC and the fuzzy CTC (2 s at 1 ms, the compiled step),
+computes their metrics, updates the lines of the 12 panels and encodes the PNG the widget
+shows. Most changes redraw only the lines over a saved background; a change that moves an
+axis range redraws the axes too ("full"). Two sequences, seeded:
+
+- drag: one slider at a time in small steps (what a person does), every slider in turn;
+- jump: every change a random slider to a random value in its range.
+
+Prints the median and 90th percentile per sequence and for lines-only and full redraws, and
+the split into runs / metrics / figure. The issue's target: within 100 ms on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+
+import numpy as np
+
+import puma_fuzzy as pf
+from puma_fuzzy.viz.explorer import PARAMETERS
+
+
+def _values(name: str, rng: np.random.Generator, k: int) -> list[float]:
+    p = PARAMETERS[name]
+    if p.log:
+        lo, hi = math.log10(p.low), math.log10(p.high)
+        centre = math.log10(p.default) if p.default > 0 else 0.5 * (lo + hi)
+        steps = centre + 0.03 * (hi - lo) * np.arange(1, k + 1)
+        return [float(10 ** min(hi, x)) for x in steps]
+    start = p.default
+    return [float(min(p.high, start + (i + 1) * (p.high - p.low) / 40)) for i in range(k)]
+
+
+def _stats(xs: list[float]) -> dict[str, float]:
+    if not xs:
+        return {"n": 0, "median_ms": math.nan, "p90_ms": math.nan}
+    return {
+        "n": len(xs),
+        "median_ms": 1e3 * statistics.median(xs),
+        "p90_ms": 1e3 * float(np.percentile(xs, 90)),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--changes", type=int, default=40, help="changes per sequence")
+    ap.add_argument("--json", help="write the figures to this file")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    ex = pf.viz.explore()
+    print(f"explorer built in {time.perf_counter() - t0:.2f} s (numba compiles once per machine)")
+    for v in (0.2, 0.1):  # warm up every path (compile, first full draw)
+        ex.set(G1=v)
+    rng = np.random.default_rng(0)
+    names = [n for n in PARAMETERS if n not in ("mass_scale", "payload")] + ["mass_scale"]
+    records: dict[str, list[tuple[float, dict]]] = {"drag": [], "jump": []}
+    per = max(1, args.changes // len(names))
+    for name in names:  # drag
+        for v in _values(name, rng, per):
+            ex.sliders[name].value = v
+            records["drag"].append((ex.last_redraw, dict(ex.timings)))
+        ex.reset()
+        ex.set(mass_scale=1.0, payload=0.0)
+    for _ in range(args.changes):  # jump
+        name = str(rng.choice(list(PARAMETERS)))
+        p = PARAMETERS[name]
+        if p.log:
+            v = float(10 ** rng.uniform(math.log10(p.low), math.log10(p.high)))
+        else:
+            v = float(rng.uniform(p.low, p.high))
+        ex.sliders[name].value = v
+        records["jump"].append((ex.last_redraw, dict(ex.timings)))
+    out = {}
+    for seq, rec in records.items():
+        total = [t for t, _ in rec]
+        lines = [t for t, tm in rec if not tm["full_draw"]]
+        full = [t for t, tm in rec if tm["full_draw"]]
+        split = {
+            k: 1e3 * statistics.median(tm[k] for _, tm in rec)
+            for k in ("runs", "metrics", "figure")
+        }
+        out[seq] = {"all": _stats(total), "lines_only": _stats(lines), "full": _stats(full),
+                    "median_split_ms": split}  # fmt: skip
+        s = out[seq]
+        print(
+            f"{seq:>5}: {s['all']['n']} changes, median {s['all']['median_ms']:.0f} ms, "
+            f"p90 {s['all']['p90_ms']:.0f} ms | lines only {s['lines_only']['n']}: median "
+            f"{s['lines_only']['median_ms']:.0f} ms | full {s['full']['n']}: median "
+            f"{s['full']['median_ms']:.0f} ms | split (median): runs {split['runs']:.0f}, "
+            f"metrics {split['metrics']:.0f}, figure {split['figure']:.0f} ms"
+        )
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
