@@ -19,7 +19,9 @@ NAMES = [p.stem for p in NOTEBOOKS]
 CELL_TIMEOUT = 120  # s: each notebook runs in a few seconds here; a cell past 2 min fails
 
 
-PLOTTING = re.compile(r"plt\.show\(\)|\bplot_\w+\(")  # a cell that draws a figure
+# a cell that draws a figure: plt.show(), a plot_ function or method, a result's .plot(), or
+# the gain explorer's snapshot()
+PLOTTING = re.compile(r"plt\.show\(\)|\bplot_\w+\(|\.plot\(\)|\.snapshot\(\)")
 
 
 def test_the_notebooks_exist():
@@ -30,6 +32,7 @@ def test_the_notebooks_exist():
         "04_robustness",
         "05_other_robot",
         "06_tuned_study",
+        "07_gain_explorer",
     ]
 
 
