@@ -1,4 +1,4 @@
-"""Run every benchmark in one command: the fuzzy engine, the simulations, dask, the tuner.
+"""Run every benchmark in one command: fuzzy engine, simulations, dask, tuner, gain explorer.
 
     python benchmarks/run_all.py [--rtb-python PATH] [--quick]   # about 15 minutes on 2 cores
 
@@ -32,7 +32,10 @@ def main() -> int:
         sim.append("--quick")
     dist = [os.path.join(HERE, "bench_distributed.py")] + (["--quick"] if args.quick else [])
     tune = [os.path.join(HERE, "bench_tune.py")] + (["--quick"] if args.quick else [])
-    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim, dist, tune]
+    explorer = [os.path.join(HERE, "bench_explorer.py")] + (
+        ["--changes", "20"] if args.quick else []
+    )
+    scripts = [[os.path.join(HERE, "bench_fuzzy.py")], sim, dist, tune, explorer]
     failed = 0
     for cmd in scripts:
         name = os.path.basename(cmd[0])
