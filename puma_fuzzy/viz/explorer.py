@@ -374,7 +374,8 @@ class GainExplorer:
         # Lines change at every redraw; axes, ticks and labels only when a range does (drawing
         # those is most of the time): blit the lines onto a saved background. The values of
         # the parameters are HTML above the image (drawing text costs about 20 ms here).
-        for artist in self.lines.values():
+        self._legends = [axes[0, 0].get_legend(), axes[1, 0].get_legend()]
+        for artist in [*self.lines.values(), *self._legends]:  # legends over the lines
             artist.set_animated(True)
         self._background: Any = None
         self._limits: dict[tuple[int, int], tuple[float, float]] = {}
@@ -422,6 +423,8 @@ class GainExplorer:
             for line in ax.lines:
                 if line.get_animated():
                     ax.draw_artist(line)
+        for legend in self._legends:
+            legend.axes.draw_artist(legend)
         buf = io.BytesIO()
         rgba = np.asarray(canvas.buffer_rgba())
         Image.fromarray(rgba[..., :3]).save(buf, format="png", compress_level=1)
