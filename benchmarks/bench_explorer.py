@@ -5,12 +5,13 @@
 A change re-runs the classical CTC and the fuzzy CTC (2 s at 1 ms, the compiled step),
 computes their metrics, updates the lines of the 12 panels and encodes the PNG the widget
 shows. Most changes redraw only the lines over a saved background; a change that moves an
-axis range redraws the axes too ("full"). Two sequences, seeded:
+axis range redraws that axes (frame, ticks, labels) too; a new time window (the disturbance
+scenario) redraws the whole figure. Two sequences, seeded:
 
 - drag: one slider at a time in small steps (what a person does), every slider in turn;
 - jump: every change a random slider to a random value in its range.
 
-Prints the median and 90th percentile per sequence and for lines-only and full redraws, and
+Prints the median and 90th percentile per sequence and per kind of redraw, and
 the split into runs / metrics / figure. The issue's target: within 100 ms on 2 cores.
 """
 
@@ -81,19 +82,21 @@ def main() -> int:
     out = {}
     for seq, rec in records.items():
         total = [t for t, _ in rec]
-        lines = [t for t, tm in rec if not tm["full_draw"]]
+        lines = [t for t, tm in rec if not tm["full_draw"] and not tm["axes_redrawn"]]
+        axes = [t for t, tm in rec if not tm["full_draw"] and tm["axes_redrawn"]]
         full = [t for t, tm in rec if tm["full_draw"]]
         split = {
             k: 1e3 * statistics.median(tm[k] for _, tm in rec)
             for k in ("runs", "metrics", "figure")
         }
-        out[seq] = {"all": _stats(total), "lines_only": _stats(lines), "full": _stats(full),
-                    "median_split_ms": split}  # fmt: skip
+        out[seq] = {"all": _stats(total), "lines_only": _stats(lines), "axes": _stats(axes),
+                    "full": _stats(full), "median_split_ms": split}  # fmt: skip
         s = out[seq]
         print(
             f"{seq:>5}: {s['all']['n']} changes, median {s['all']['median_ms']:.0f} ms, "
             f"p90 {s['all']['p90_ms']:.0f} ms | lines only {s['lines_only']['n']}: median "
-            f"{s['lines_only']['median_ms']:.0f} ms | full {s['full']['n']}: median "
+            f"{s['lines_only']['median_ms']:.0f} ms | some axes rescaled {s['axes']['n']}: "
+            f"median {s['axes']['median_ms']:.0f} ms | whole figure {s['full']['n']}: median "
             f"{s['full']['median_ms']:.0f} ms | split (median): runs {split['runs']:.0f}, "
             f"metrics {split['metrics']:.0f}, figure {split['figure']:.0f} ms"
         )

@@ -108,7 +108,7 @@ def test_slider_changes_redraw_what_a_direct_simulation_gives(explorer, puma):
 def test_moving_one_slider_redraws_once(explorer):
     draws = []
     original = explorer._render
-    explorer._render = lambda full: draws.append(full) or original(full)
+    explorer._render = lambda *a: draws.append(a) or original(*a)
     try:
         old = _line(explorer, "e", "Fuzzy CTC", 0).get_ydata().copy()
         explorer.sliders["G1"].value = 0.05  # as a person's drag ends
@@ -162,3 +162,23 @@ def test_import_puma_fuzzy_does_not_import_ipywidgets():
     code = "import sys, puma_fuzzy as pf; print('ipywidgets' in sys.modules, callable(pf.explore))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_redrawing_only_what_changed_gives_the_full_figure(explorer):
+    """Lines blitted over a background whose rescaled axes were redrawn alone = a full draw."""
+    import io
+
+    from PIL import Image
+
+    explorer.set(scenario="paper")
+    for name, value in (("Kv_max", 140.0), ("mass_scale", 1.8), ("Kp_max", 2900.0)):
+        explorer.set(**{name: value})  # ranges of some panels change
+    assert explorer.axes_redraws > 0
+    shown = np.asarray(Image.open(io.BytesIO(explorer.image.value)).convert("RGB"), dtype=int)
+    full = explorer._render(True)
+    fresh = np.asarray(Image.open(io.BytesIO(full)).convert("RGB"), dtype=int)
+    assert shown.shape == fresh.shape
+    differ = (np.abs(shown - fresh).max(axis=-1) > 40).mean()
+    assert differ < 0.002, f"{differ:.2%} of the pixels differ from a full draw"
+    legend = [t.get_text() for t in explorer.figure.legends[0].get_texts()]
+    assert legend == ["desired $q_d$", "CTC", "Fuzzy CTC", "settling band ±0.1 deg (error panels)"]

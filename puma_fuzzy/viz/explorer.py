@@ -115,7 +115,8 @@ class GainExplorer:
         stride: every ``stride``-th sample is drawn.
         last_redraw: seconds the last change took (runs, metrics, lines, PNG); ``timings``
             splits it (s) and says whether the axes were redrawn (``full_draw``).
-        full_draws: how many redraws drew the axes too (a range changed), not only lines.
+        full_draws: how many redraws drew the whole figure (first draw, new time window).
+        axes_redraws: how many axes were redrawn alone because their range changed.
         widget: the whole explorer as one ipywidgets box (what a notebook shows).
 
     """
@@ -334,7 +335,7 @@ class GainExplorer:
         fig = Figure(figsize=(3.6 * n, 8.4), dpi=80)
         self._canvas = FigureCanvasAgg(fig)
         axes = fig.subplots(4, n, sharex=True, squeeze=False)
-        fig.subplots_adjust(left=0.07, right=0.99, top=0.92, bottom=0.06, hspace=0.25, wspace=0.3)
+        fig.subplots_adjust(left=0.07, right=0.99, top=0.9, bottom=0.06, hspace=0.25, wspace=0.3)
         self.axes = axes
         self.lines: dict[tuple[str, str, int], Any] = {}
         names = self.robot.joint_names
@@ -360,22 +361,22 @@ class GainExplorer:
         self._band = [
             axes[1, j].axhspan(-0.1, 0.1, color="gold", alpha=0.25, lw=0) for j in range(n)
         ]
-        axes[1, 0].legend(
-            [self.lines[("e", c, 0)] for c in _CONTROLLERS] + [self._band[0]],
-            [*_CONTROLLERS, "settling band ±0.1 deg"],
-            fontsize=8,
-            loc="upper right",
-        )
-        axes[0, 0].legend(fontsize=8, loc="upper right")
         fig.suptitle(
             "Classical CTC vs fuzzy CTC: the paper's Figure 3 panels (rows 1-2) and the gains",
             fontsize=10,
+            y=0.995,
         )
+        # One legend above the panels, where no line passes: it stays in the background.
+        fig.legend(
+            [self.lines[("q_d", "", 0)], *(self.lines[("q", c, 0)] for c in _CONTROLLERS),
+             self._band[0]],
+            ["desired $q_d$", *_CONTROLLERS, "settling band ±0.1 deg (error panels)"],
+            loc="upper center", bbox_to_anchor=(0.5, 0.975), ncol=4, fontsize=9, frameon=False,
+        )  # fmt: skip
         # Lines change at every redraw; axes, ticks and labels only when a range does (drawing
         # those is most of the time): blit the lines onto a saved background. The values of
         # the parameters are HTML above the image (drawing text costs about 20 ms here).
-        self._legends = [axes[0, 0].get_legend(), axes[1, 0].get_legend()]
-        for artist in [*self.lines.values(), *self._legends]:  # legends over the lines
+        for artist in self.lines.values():
             artist.set_animated(True)
         self._background: Any = None
         self._limits: dict[tuple[int, int], tuple[float, float]] = {}
@@ -383,14 +384,16 @@ class GainExplorer:
         self._band_deg: Any = None
         self.figure = fig
         self.full_draws = 0
+        self.axes_redraws = 0
+        self._boxes: dict[Any, Any] = {}
 
-    def _fit_limits(self) -> bool:
-        """Choose y ranges that hold every line; True when one changed (full draw needed).
+    def _fit_limits(self) -> list[Any]:
+        """Choose y ranges that hold every line; return the axes whose range changed.
 
         A range is kept while the data fit in it and fill at least a fifth of it, so most
         changes only redraw the lines.
         """
-        changed = False
+        changed = []
         for (r, c), ax in np.ndenumerate(self.axes):
             ys = [ln.get_ydata() for ln in ax.lines if ln.get_animated() and len(ln.get_ydata())]
             finite = np.concatenate([np.asarray(y, float) for y in ys]) if ys else np.zeros(1)
@@ -401,30 +404,50 @@ class GainExplorer:
                 if hi - lo >= 0.2 * (old[1] - old[0]):
                     continue
             span = max(hi - lo, 1e-3 * max(abs(lo), abs(hi), 1.0))
-            pad = 0.1 if old is None else 0.3  # room to grow after a change: fewer full draws
+            pad = 0.1 if old is None else 0.3  # room to grow after a change: fewer redraws
             new = (lo - pad * span, hi + pad * span)
             ax.set_ylim(*new)
             self._limits[(r, c)] = new
-            changed = True
+            changed.append(ax)
         return changed
 
-    def _render(self, full: bool) -> bytes:
-        """Draw (all, or the lines over the saved background) and encode the PNG."""
+    def _render(self, full: bool, rescaled: Any = ()) -> bytes:
+        """Draw and encode the PNG: the lines over the saved background.
+
+        ``full``: draw the whole figure first (first draw, a new time window or band);
+        ``rescaled``: axes whose range changed, redrawn (frame, ticks, labels) into the
+        background after clearing where they and their old labels were.
+        """
+        from matplotlib.patches import Rectangle
+        from matplotlib.transforms import Bbox, IdentityTransform
         from PIL import Image
 
         canvas = self._canvas
+        renderer = canvas.get_renderer()
         if full or self._background is None:
-            canvas.draw()  # everything except the animated lines and title
-            self._background = canvas.copy_from_bbox(self.figure.bbox)
+            canvas.draw()  # everything except the animated lines
+            self._boxes = {ax: ax.get_tightbbox(renderer) for ax in self.axes.flat}
             self.full_draws += 1
         else:
             canvas.restore_region(self._background)
+            for ax in rescaled:
+                box = Bbox.union([self._boxes[ax], ax.get_tightbbox(renderer)]).padded(2)
+                blank = Rectangle(
+                    (box.x0, box.y0), box.width, box.height, transform=IdentityTransform(),
+                    facecolor=self.figure.get_facecolor(), edgecolor="none",
+                )  # fmt: skip
+                blank.set_figure(self.figure)
+                blank.draw(renderer)
+                ax.draw(renderer)  # skips the animated lines
+                self._boxes[ax] = ax.get_tightbbox(renderer)
+            if rescaled:
+                self.axes_redraws += len(rescaled)
+        if full or rescaled or self._background is None:
+            self._background = canvas.copy_from_bbox(self.figure.bbox)
         for ax in self.axes.flat:
             for line in ax.lines:
                 if line.get_animated():
                     ax.draw_artist(line)
-        for legend in self._legends:
-            legend.axes.draw_artist(legend)
         buf = io.BytesIO()
         rgba = np.asarray(canvas.buffer_rgba())
         Image.fromarray(rgba[..., :3]).save(buf, format="png", compress_level=1)
@@ -450,7 +473,8 @@ class GainExplorer:
                 self.lines[("e", label, j)].set_data(t, np.rad2deg(r.e[::k, j]))
                 self.lines[("Kp", label, j)].set_data(t, r.Kp[::k, j])
                 self.lines[("Kv", label, j)].set_data(t, r.Kv[::k, j])
-        full = self._fit_limits()
+        rescaled = self._fit_limits()
+        full = False
         if self._band_deg is None or not np.array_equal(band, self._band_deg):
             for j in range(self.robot.nv):
                 self._band[j].set_y(-band[j])
@@ -463,13 +487,14 @@ class GainExplorer:
             full = True
         self.metrics.value = self._metrics_table()
         tabled = time.perf_counter()
-        self.image.value = self._render(full)
+        self.image.value = self._render(full, rescaled)
         self.last_redraw = time.perf_counter() - start
         self.timings = {
             "runs": ran - start,
             "metrics": tabled - ran,
             "figure": self.last_redraw - (tabled - start),
             "full_draw": float(full),
+            "axes_redrawn": float(len(rescaled)),
         }
         self.status.value = self.describe() + (
             f"<br><small>{html.escape(sc.description)} Two runs of {sc.t_final:g} s at "
