@@ -1,6 +1,7 @@
 """Old module paths (0.1) kept importable: ``puma_fuzzy.batch`` -> ``puma_fuzzy.sim.batch`` etc.
 
-Importing an old path gives the new module and a :class:`DeprecationWarning` naming it.
+Importing an old path gives the new module and a :class:`DeprecationWarning` naming it and
+the release that removes the old path (:data:`REMOVED_IN`).
 """
 
 from __future__ import annotations
