@@ -121,6 +121,14 @@ def frame_at(page, time_s: float, name: str) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
 
 
+def screenshot(page, name: str) -> np.ndarray:
+    """The page as it is now (no seek, no pause) -> (H, W, 3) uint8; saved as an artifact."""
+    from PIL import Image
+
+    png = page.screenshot(path=str(ARTIFACTS / f"{name}.png"))
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
 def set_visible(page, path: list[str], visible: bool) -> None:
     page.evaluate(
         """([path, visible]) => new Promise(done => {
@@ -370,11 +378,7 @@ def test_exported_page_plays_by_itself_and_has_its_own_player(page, puma, tmp_pa
     page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
     assert readout_time(page) == pytest.approx(target, abs=0.1)
     assert player_state(page)["state"] == "paused"
-    after = np.asarray(
-        __import__("PIL.Image")
-        .Image.open(io.BytesIO(page.screenshot(path=str(ARTIFACTS / "player-after-scrub.png"))))
-        .convert("RGB")
-    )
+    after = screenshot(page, "player-after-scrub")
     assert changed(before, after, screen_box(page, ["meshcat", "robot"]))[0] > 1000
     # A speed choice: the readout says it and meshcat's mixer runs at it.
     page.select_option("#pf-speed", "0.25")
