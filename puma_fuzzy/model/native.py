@@ -269,6 +269,12 @@ def structure_text(model: pin.Model) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _key(model: pin.Model) -> tuple[Any, ...]:
+    """Return a cheap in-process key of the structure (what :func:`structure_text` writes)."""
+    codes, parents, numbers = _structure(model)
+    return tuple(codes), tuple(parents), numbers.tobytes()
+
+
 def _same_structure(ref: tuple[list[int], list[int], np.ndarray], model: pin.Model) -> bool:
     codes, parents, numbers = _structure(model)
     return codes == ref[0] and parents == ref[1] and np.array_equal(numbers, ref[2])
@@ -339,8 +345,8 @@ class GeneratedDynamics:
         raise TypeError("GeneratedDynamics is a process-local library; pickle the pin.Model")
 
 
-_LOADED: dict[str, GeneratedDynamics] = {}
-_FAILED: dict[str, str] = {}  # per structure key: why it could not be had (no retry per run)
+_LOADED: dict[tuple[Any, ...], GeneratedDynamics] = {}  # per structure (:func:`_key`)
+_FAILED: dict[tuple[Any, ...], str] = {}  # per structure: why it could not be had (no retry)
 _WARNED: list[str] = []
 
 
@@ -436,11 +442,15 @@ def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -
         NativeBuildError: no compiler, or the build failed; the message says what to do.
 
     """
+    reason = unsupported_reason(model)
+    if reason is not None:
+        raise ConfigurationError(f"no generated dynamics for this model: {reason}")
+    key = _key(model)
+    if key in _LOADED:
+        return _LOADED[key]
+    if key in _FAILED:
+        raise NativeBuildError(_FAILED[key])
     text = structure_text(model)
-    if text in _LOADED:
-        return _LOADED[text]
-    if text in _FAILED:
-        raise NativeBuildError(_FAILED[text])
     try:
         base, cc = _library_keys(text)
         path = cache.find("dyn", base, cc, ".so")
@@ -466,9 +476,9 @@ def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -
     except cache.BuildInterrupted:
         raise
     except NativeBuildError as exc:
-        _FAILED[text] = str(exc)
+        _FAILED[key] = str(exc)
         raise
-    _LOADED[text] = dyn
+    _LOADED[key] = dyn
     return dyn
 
 
@@ -549,8 +559,8 @@ def build(*, force: bool = False, quiet: bool = True) -> Path:
 
     robot = load_puma()
     text = structure_text(robot.model)
-    _LOADED.pop(text, None)
-    _FAILED.pop(text, None)
+    _LOADED.pop(_key(robot.model), None)
+    _FAILED.pop(_key(robot.model), None)
     base, cc = _library_keys(text)
     lib = cache.find("dyn", base, cc, ".so")
     if force or cache.damage(lib) is not None:
