@@ -35,6 +35,7 @@ from .errors import (
     MissingDependencyError,
     ModelError,
     PumaFuzzyError,
+    UnsupportedJointError,
     ViewerError,
 )
 from .fuzzy import FuzzySystem, FuzzyVariable, Rule, paper_fis, zhao_fis
@@ -94,6 +95,7 @@ __all__ = [
     "InputError",
     "MissingDependencyError",
     "ModelError",
+    "UnsupportedJointError",
     "PumaFuzzyError",
     "ViewerError",
     "errors",

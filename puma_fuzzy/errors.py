@@ -36,6 +36,25 @@ class ModelError(PumaFuzzyError, ValueError):
         return (type(self), (str(self), self.element))
 
 
+class UnsupportedJointError(ModelError):
+    """A joint the toolkit cannot simulate faithfully (floating, planar, spherical, mimic).
+
+    Attributes:
+        element: the joint's name (as for :class:`ModelError`).
+        joint_type: its URDF type (``"floating"``, ``"planar"``) or Pinocchio joint model
+            (``"JointModelFreeFlyer"``), or ``"mimic"`` for a joint that mimics another.
+
+    """
+
+    def __init__(self, message: str, element: str | None = None, joint_type: str = ""):
+        super().__init__(message, element)
+        self.joint_type = joint_type
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call."""
+        return (type(self), (str(self), self.element, self.joint_type))
+
+
 class FuzzyError(PumaFuzzyError, ValueError):
     """A fuzzy system, set, rule base or gain schedule is ill-defined."""
 

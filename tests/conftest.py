@@ -70,7 +70,7 @@ def panda():
     """example-robot-data Panda (nq = 9 with its two finger joints), once per session."""
     import puma_fuzzy
 
-    return puma_fuzzy.load_robot("panda")
+    return puma_fuzzy.load_robot("panda", mimic="independent")  # finger 2 mimics 1
 
 
 def pytest_collection_modifyitems(config, items):

@@ -31,7 +31,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validation import finite_array, per_joint, state_array
-from ..errors import InputError, ModelError
+from ..errors import InputError, ModelError, UnsupportedJointError
 from .friction import FRICTION_MODELS, JointFriction
 from .urdf_check import (
     MAX_DOF,
@@ -39,7 +39,10 @@ from .urdf_check import (
     MAX_LINKS,
     MAX_MAGNITUDE,
     UrdfSummary,
+    check_supported_joints,
     check_urdf_file,
+    unbounded_limits,
+    unbounded_revolute_text,
     verify_model,
 )
 
@@ -59,6 +62,33 @@ def _readonly(x: Any) -> np.ndarray:
     arr = np.array(x, dtype=np.float64)
     arr.setflags(write=False)
     return arr
+
+
+def check_coordinates(model: pin.Model) -> None:
+    """Raise UnsupportedJointError for a joint whose configuration is not its coordinates.
+
+    The toolkit integrates q' = v and forms errors q_d - q on vectors: every joint needs
+    nq = nv (revolute, prismatic, helical, Euclidean multi-DoF joints). A free flyer, a
+    quaternion spherical joint, a planar joint or Pinocchio's (cos, sin) continuous joint
+    (``JointModelRUB*``) is refused, naming the joint.
+    """
+    for j in range(1, model.njoints):
+        nq, nv = int(model.nqs[j]), int(model.nvs[j])
+        if nq != nv:
+            kind = model.joints[j].shortname()
+            name = model.names[j]
+            fix = (
+                "load the URDF with puma_fuzzy.load_robot, which models a continuous joint as "
+                "an unbounded revolute joint (the angle itself as its coordinate)"
+                if kind.startswith("JointModelRUB")
+                else 'make it type="fixed" in the URDF (lock it) or load a fixed-base model'
+            )
+            raise UnsupportedJointError(
+                f"joint '{name}' is a {kind} (nq={nq}, nv={nv}): the toolkit simulates joints "
+                f"whose configuration is their coordinates (nq = nv); {fix}",
+                element=name,
+                joint_type=kind,
+            )
 
 
 class Robot:
@@ -109,6 +139,7 @@ class Robot:
             raise InputError(
                 f"friction_velocity_scale={friction_velocity_scale!r} rad/s must be finite and > 0"
             )
+        check_coordinates(model)
         self.model = model
         self.visual_model = visual_model
         self.collision_model = collision_model
@@ -472,15 +503,31 @@ def check_moves_mass(model: pin.Model, source: str, data: Any = None) -> None:
 
 
 def build_checked_model(
-    summary: UrdfSummary, source: str, *, path: Path | None = None, text: str | None = None
+    summary: UrdfSummary,
+    source: str,
+    *,
+    path: Path | None = None,
+    text: str | None = None,
+    mimic: str = "refuse",
 ) -> pin.Model:
-    """Build the Pinocchio model of a checked URDF and verify it (ModelError on any mismatch)."""
+    """Build the Pinocchio model of a checked URDF and verify it (ModelError on any mismatch).
+
+    Continuous joints become unbounded revolute joints (nq = nv = 1, the angle itself as the
+    coordinate; :func:`~puma_fuzzy.model.urdf_check.unbounded_revolute_text`); floating,
+    planar and mimic joints raise :class:`~puma_fuzzy.errors.UnsupportedJointError`.
+    """
+    check_supported_joints(summary, source, mimic)
+    continuous = "continuous" in summary.joint_types.values()
+    if continuous and text is None and path is not None:
+        text = path.read_text(encoding="utf-8")  # checked as UTF-8 by check_urdf_file
     try:
-        model = (
-            pin.buildModelFromUrdf(str(path)) if path is not None else (pin.buildModelFromXML(text))
-        )
+        if text is not None:
+            model = pin.buildModelFromXML(unbounded_revolute_text(text, summary))
+        else:
+            model = pin.buildModelFromUrdf(str(path))
     except Exception as exc:
         raise ModelError(f"{source}: Pinocchio could not build a model ({exc})") from exc
+    unbounded_limits(model, summary)
     data = model.createData()  # 0.3 s at MAX_DOF joints: made once for both checks
     verify_model(model, summary, source, data)
     check_moves_mass(model, source, data)
@@ -493,11 +540,12 @@ def robot_from_file(
     max_dof: int = MAX_DOF,
     max_joints: int = MAX_JOINTS,
     max_links: int = MAX_LINKS,
+    mimic: str = "refuse",
     **options: Any,
 ) -> Robot:
     """Check and load a URDF file into a :class:`Robot` (size limits as in ``urdf_check``)."""
     summary = check_urdf_file(path, max_dof=max_dof, max_joints=max_joints, max_links=max_links)
-    model = build_checked_model(summary, str(path), path=path)
+    model = build_checked_model(summary, str(path), path=path, mimic=mimic)
     visual = _geometry(model, path, pin.GeometryType.VISUAL)
     collision = _geometry(model, path, pin.GeometryType.COLLISION)
     fv, fc = urdf_friction(model, summary)
@@ -514,7 +562,7 @@ def robot_from_file(
     )
 
 
-def _robot_from_name(name: str, **options: Any) -> Robot:
+def _robot_from_name(name: str, mimic: str = "refuse", **options: Any) -> Robot:
     from example_robot_data import robots_loader
 
     loaders = robots_loader.ROBOTS
@@ -528,21 +576,31 @@ def _robot_from_name(name: str, **options: Any) -> Robot:
     loader = loaders[name]()
     path = Path(loader.df_path)
     summary = check_urdf_file(path)
+    check_supported_joints(summary, str(path), mimic)
     wrapper = loader.robot
-    names = sorted(wrapper.model.names[j] for j in range(1, wrapper.model.njoints))
+    model, visual, collision = wrapper.model, wrapper.visual_model, wrapper.collision_model
+    names = sorted(model.names[j] for j in range(1, model.njoints))
     if names == sorted(summary.placements):  # fixed base, as the file describes it
-        verify_model(wrapper.model, summary, str(path))
-        check_moves_mass(wrapper.model, str(path))
-    fv, fc = urdf_friction(wrapper.model, summary)
+        if "continuous" in summary.joint_types.values():  # (cos, sin) joints: rebuild
+            model = build_checked_model(summary, str(path), path=path, mimic=mimic)
+            dirs = [str(loader.model_path), str(path.parent)]
+            visual, collision = (
+                pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs)
+                for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION)
+            )
+        else:
+            verify_model(model, summary, str(path))
+            check_moves_mass(model, str(path))
+    fv, fc = urdf_friction(model, summary)
     return Robot(
-        wrapper.model,
-        wrapper.visual_model,
-        wrapper.collision_model,
+        model,
+        visual,
+        collision,
         name=name,
         urdf_path=path,
         viscous_friction=fv,
         coulomb_friction=fc,
-        **urdf_limits(wrapper.model, summary),
+        **urdf_limits(model, summary),
         **options,
     )
 
@@ -555,6 +613,7 @@ def load_robot(
     max_dof: int = MAX_DOF,
     max_joints: int = MAX_JOINTS,
     max_links: int = MAX_LINKS,
+    mimic: str = "refuse",
 ) -> Robot:
     """Robot from a URDF path or an example-robot-data name ("ur5", "panda", "double_pendulum").
 
@@ -563,6 +622,13 @@ def load_robot(
     absent; ``lower == upper`` and a zero velocity or effort, as URDF exporters write for
     "unspecified", also give inf). Models are kept as loaded (panda keeps its two finger
     joints: nq = 9).
+
+    Joints: revolute and prismatic as in the file; a ``continuous`` joint becomes an
+    unbounded revolute joint (its angle is the coordinate, nq = nv = 1, unwrapped; the
+    dynamics are those of Pinocchio's (cos, sin) joint); ``floating`` and ``planar`` joints
+    are refused (:class:`~puma_fuzzy.errors.UnsupportedJointError`: lock them, or load a
+    fixed-base model). A ``<mimic>`` joint is refused unless ``mimic="independent"`` asks to
+    simulate it as an independent joint (panda's second finger joint mimics the first).
 
     ``max_dof``, ``max_joints`` and ``max_links`` bound the size of a URDF file (defaults
     :data:`~puma_fuzzy.model.urdf_check.MAX_DOF` = 200, ``MAX_JOINTS`` = ``MAX_LINKS`` =
@@ -576,11 +642,13 @@ def load_robot(
             does not exist.
         ModelError: the URDF is malformed, too large or physically impossible; Pinocchio
             read it differently from the file; unknown robot name.
+        UnsupportedJointError (a ModelError): a floating, planar or (by default) mimic joint.
 
     """
     options: dict[str, Any] = {
         "friction_model": friction_model,
         "friction_velocity_scale": friction_velocity_scale,
+        "mimic": mimic,
     }
     if isinstance(source, Path) or any(s in str(source) for s in ("/", "\\", ".")):
         return robot_from_file(

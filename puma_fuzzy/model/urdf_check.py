@@ -126,6 +126,7 @@ class UrdfSummary:
         placements: per non-fixed joint, its placement (4x4) in its parent body's frame.
         axes: per non-fixed joint, its unit axis in its own frame.
         dof: degrees of freedom (Pinocchio's nv for a fixed base).
+        mimic: per joint with a ``<mimic>``, the joint it mimics.
 
     """
 
@@ -137,6 +138,7 @@ class UrdfSummary:
     axes: dict[str, np.ndarray] = field(default_factory=dict)
     joint_types: dict[str, str] = field(default_factory=dict)
     dof: int = 0
+    mimic: dict[str, str] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------ numbers
@@ -642,6 +644,7 @@ def check_urdf_text(
                 nums["damping"],
                 nums["friction"],
             )
+    mimics: dict[str, str] = {}
     for joint in joint_elems:
         mimic = joint.find("mimic")
         if mimic is not None and mimic.get("joint") not in numbers:
@@ -650,6 +653,8 @@ def check_urdf_text(
                 "defined; name an existing joint",
                 element=joint.get("name"),
             )
+        if mimic is not None:
+            mimics[str(joint.get("name"))] = str(mimic.get("joint"))
     dof = sum(_DOF[t] for t in types.values())
     if dof > max_dof:
         raise ModelError(
@@ -697,6 +702,7 @@ def check_urdf_text(
         axes=axes,
         joint_types={j: types[j] for j in placements},
         dof=dof,
+        mimic=mimics,
     )
 
 
@@ -722,6 +728,86 @@ def check_urdf_file(path: str | Path, **limits: int) -> UrdfSummary:
             f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save the URDF as UTF-8"
         ) from exc
     return check_urdf_text(text, source=str(path), **limits)
+
+
+# ------------------------------------------------------------------------------ joint types
+
+#: What to do with a joint the toolkit does not simulate (by URDF type).
+_REFUSED_FIX = {
+    "floating": "a free-floating base is not simulated (the toolkit controls fixed-base arms)",
+    "planar": "a planar joint (x, y, yaw) is not simulated",
+}
+
+
+MIMIC_OPTIONS = ("refuse", "independent")
+
+
+def check_supported_joints(summary: UrdfSummary, source: str, mimic: str = "refuse") -> None:
+    """Raise UnsupportedJointError for a floating, planar or mimic joint of a checked URDF.
+
+    The toolkit simulates fixed-base arms whose joints each have one coordinate: revolute,
+    prismatic, and continuous (loaded as an unbounded revolute joint,
+    :func:`unbounded_revolute_text`). A ``<mimic>`` joint would be simulated as an independent
+    joint by Pinocchio's default parser, which silently changes the robot: it is refused
+    unless ``mimic="independent"`` asks for exactly that (panda's second finger).
+    """
+    if mimic not in MIMIC_OPTIONS:
+        raise ModelError(f"mimic={mimic!r}; expected one of {MIMIC_OPTIONS}")
+    from ..errors import UnsupportedJointError
+
+    for name, jtype in summary.joint_types.items():
+        if jtype in _REFUSED_FIX:
+            raise UnsupportedJointError(
+                f"{source}: joint '{name}' is {jtype}: {_REFUSED_FIX[jtype]}; make it "
+                f'type="fixed" in the URDF (lock it) or load a fixed-base model of the robot',
+                element=name,
+                joint_type=jtype,
+            )
+    for name, target in summary.mimic.items():
+        if mimic == "independent":
+            break
+        raise UnsupportedJointError(
+            f"{source}: joint '{name}' mimics joint '{target}' (<mimic>); mimic joints are "
+            "not simulated: pass mimic='independent' to load_robot to simulate it as an "
+            f"independent joint, remove the <mimic> element, or make '{name}' fixed",
+            element=name,
+            joint_type="mimic",
+        )
+
+
+def unbounded_revolute_text(text: str, summary: UrdfSummary) -> str:
+    """Return the URDF with every continuous joint written as a revolute joint.
+
+    Pinocchio models a continuous joint by (cos q, sin q) (``JointModelRUB*``: nq = 2,
+    nv = 1); the same joint as a revolute one has the angle itself as its coordinate
+    (nq = nv = 1) and identical dynamics, so every part of the toolkit works unchanged and
+    angles are unwrapped by construction. Velocity and effort limits are kept; the position
+    limits written here (+-1e300) are replaced by +-inf after the build
+    (:func:`unbounded_limits`). The text is returned unchanged without continuous joints.
+    """
+    continuous = [j for j, t in summary.joint_types.items() if t == "continuous"]
+    if not continuous:
+        return text
+    root = ET.fromstring(text)
+    for joint in root.findall("joint"):
+        if joint.get("type") != "continuous":
+            continue
+        joint.set("type", "revolute")
+        lim = joint.find("limit")
+        if lim is None:
+            lim = ET.SubElement(joint, "limit", {"effort": "0", "velocity": "0"})
+        lim.set("lower", "-1e300")
+        lim.set("upper", "1e300")
+    return ET.tostring(root, encoding="unicode")
+
+
+def unbounded_limits(model: Any, summary: UrdfSummary) -> None:
+    """Set the position limits of the joints that were continuous in the file to +-inf."""
+    for j in range(1, model.njoints):
+        if summary.joint_types.get(model.names[j]) == "continuous":
+            iq = model.idx_qs[j]
+            model.lowerPositionLimit[iq] = -math.inf
+            model.upperPositionLimit[iq] = math.inf
 
 
 # ------------------------------------------------------------------------------ model
@@ -792,7 +878,8 @@ def verify_model(model: Any, summary: UrdfSummary, source: str, data: Any = None
             )
         jtype = summary.joint_types[jname]
         if jtype in _MOVING_TYPES:
-            S = pin.getJointJacobian(model, data, j, pin.LOCAL)[:, model.idx_vs[j]]
+            J = np.reshape(pin.getJointJacobian(model, data, j, pin.LOCAL), (6, -1))
+            S = J[:, model.idx_vs[j]]  # eigenpy returns (6,) for nv = 1
             a = summary.axes[jname]
             want = np.concatenate([np.zeros(3), a] if jtype != "prismatic" else [a, np.zeros(3)])
             if np.abs(S - want).max() > 1e-9:
