@@ -219,27 +219,48 @@ class MetricsAccumulator:
         self.n_after = 0
         self.found = np.zeros((B, n), bool)
         self.k_t0, self.k_t1, self.m0, self.m1 = z(), z(), z(), z()
-        self.last_abs = None
+        self.last_abs: np.ndarray | None = None
+        self.mark = -1  # the caller's mark of the last chunk committed (run_loop: its step)
 
     def update(self, t: np.ndarray, e: np.ndarray, tau: np.ndarray, first: bool) -> None:
         """Add samples t (C,), e and tau (C, B, n); the first sample repeats the last one fed.
 
         One compiled call (:func:`_accumulate`); the sums do not depend on the chunking.
+        ``update`` is :meth:`prepare` then :meth:`commit`.
+        """
+        self.commit(self.prepare(t, e, tau, first))
+
+    def prepare(
+        self, t: np.ndarray, e: np.ndarray, tau: np.ndarray, first: bool, mark: int | None = None
+    ) -> dict[str, Any]:
+        """Return the state after adding a chunk, without changing this accumulator.
+
+        Interrupting it (Ctrl-C) leaves the accumulator as it was; :meth:`commit` then applies
+        the whole chunk at once. ``mark`` (e.g. the last step of the chunk) is committed with
+        it as :attr:`mark`, so a caller can tell whether the chunk was counted.
         """
         t = np.ascontiguousarray(t, dtype=np.float64)
         e = np.ascontiguousarray(e, dtype=np.float64)
         tau = np.ascontiguousarray(tau, dtype=np.float64)
-        i0 = _accumulate(
-            t, e, tau, self.band, self.transient, self.e2, self.ae, self.tae, self.tau2,
-            self.tv, self.e2a, self.emax, self.emaxa, self.taumax, self.found, self.k_t0,
-            self.k_t1, self.m0, self.m1,
-        )  # fmt: skip
+        new = {name: getattr(self, name).copy() for name in _SUMS}
+        i0 = _accumulate(t, e, tau, self.band, self.transient, *(new[name] for name in _SUMS))
+        t_after0, n_after = self.t_after0, self.n_after
         if i0 >= 0:
-            if self.t_after0 is None:
-                self.t_after0 = float(t[i0])
-            self.n_after += t.size - i0 - (0 if first or i0 > 0 else 1)
-        self.t_last = float(t[-1])
-        self.last_abs = np.abs(e[-1])
+            if t_after0 is None:
+                t_after0 = float(t[i0])
+            n_after += t.size - i0 - (0 if first or i0 > 0 else 1)
+        new.update(
+            t_after0=t_after0,
+            n_after=n_after,
+            t_last=float(t[-1]),
+            last_abs=np.abs(e[-1]),
+            mark=self.mark if mark is None else int(mark),
+        )
+        return new
+
+    def commit(self, new: dict[str, Any]) -> None:
+        """Apply a :meth:`prepare` d chunk: one dict update, which Ctrl-C cannot split."""
+        self.__dict__.update(new)
 
     def finish(self) -> dict[str, np.ndarray]:
         """Return the metrics of everything fed, name -> (B, n)."""
@@ -266,6 +287,13 @@ class MetricsAccumulator:
                 "rms_torque": np.sqrt(self.tau2 / span) if span > 0 else nan,
                 "torque_variation": self.tv.copy(),
             }
+
+
+# the running sums and maxima, in the order _accumulate takes them after (t, e, tau, band, T)
+_SUMS = (
+    "e2", "ae", "tae", "tau2", "tv", "e2a", "emax", "emaxa", "taumax", "found", "k_t0", "k_t1",
+    "m0", "m1",
+)  # fmt: skip
 
 
 @njit(cache=True)

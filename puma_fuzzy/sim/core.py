@@ -150,7 +150,7 @@ def run_loop(
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
     diverged = np.zeros(B, bool)
     t_div = np.full(B, np.inf)
-    st = {"written": 0, "flushed": -1, "chunk_start": 0}
+    st = {"written": 0, "chunk_start": 0}
     divergence = None
     interrupted = False
     any_diverged = False
@@ -169,24 +169,23 @@ def run_loop(
     command = ctrl.law()
 
     def flush(k_last: int) -> None:
+        """Count steps chunk_start..k_last once: log copy and metrics commit as one transaction.
+
+        The metrics of the chunk are computed aside (``acc.prepare``), the log rows copied
+        (idempotent: a repeat writes the same values), then ``acc.commit`` applies the chunk
+        and its mark in one dict update. An interrupt anywhere before the commit leaves the
+        chunk uncounted, and the final flush counts it; after it, the chunk is done.
+        """
         s0 = st["chunk_start"]
         rows = k_last - s0 + 1
-        if k_last <= st["flushed"] or rows < 1:
+        if k_last <= acc.mark or rows < 1:
             return
-        first = st["flushed"] < 0
+        first = acc.mark < 0
         E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - bq[:rows]
-        acc.update(t[s0 : k_last + 1], E, btau[:rows], first)
-        if logs:  # log_idx is an arithmetic progression: the rows to copy are one slice
-            lo_ = s0 if first else s0 + 1
-            d0 = int(np.searchsorted(log_idx, lo_, "left"))
-            d1 = int(np.searchsorted(log_idx, k_last, "right"))
-            if d1 > d0:
-                a0 = int(log_idx[d0]) - s0
-                a1 = int(log_idx[d1 - 1]) - s0 + 1
-                step = int(log_idx[d0 + 1] - log_idx[d0]) if d1 - d0 > 1 else 1
-                for name, arr in logs.items():
-                    arr[d0:d1] = buf[name][a0:a1:step]
-        st["flushed"] = k_last
+        pending = acc.prepare(t[s0 : k_last + 1], E, btau[:rows], first, mark=k_last)
+        if logs:
+            _copy_logs(logs, buf, log_idx, s0 if first else s0 + 1, s0, k_last)
+        acc.commit(pending)
         tick(k_last)
 
     def diverge(qn: np.ndarray, vn: np.ndarray, k: int) -> bool:
@@ -336,6 +335,24 @@ def run_loop(
             "engine": "compiled" if not isinstance(compiled, str) else f"python ({compiled})",
         },
     }
+
+
+def _copy_logs(
+    logs: dict[str, np.ndarray], buf: dict[str, np.ndarray], log_idx: np.ndarray, lo: int,
+    s0: int, k_last: int,
+) -> None:  # fmt: skip
+    """Copy the logged steps lo..k_last of the chunk buffer (row 0 = step s0) into the logs.
+
+    ``log_idx`` is an arithmetic progression: the rows to copy are one slice.
+    """
+    d0 = int(np.searchsorted(log_idx, lo, "left"))
+    d1 = int(np.searchsorted(log_idx, k_last, "right"))
+    if d1 > d0:
+        a0 = int(log_idx[d0]) - s0
+        a1 = int(log_idx[d1 - 1]) - s0 + 1
+        step = int(log_idx[d0 + 1] - log_idx[d0]) if d1 - d0 > 1 else 1
+        for name, arr in logs.items():
+            arr[d0:d1] = buf[name][a0:a1:step]
 
 
 def _run_compiled(
