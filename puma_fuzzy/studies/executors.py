@@ -17,9 +17,9 @@ from typing import Any
 
 from .._progress import progress_bar
 from .._validation import whole_number
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, PumaFuzzyError
 
-__all__ = ["TasksInterrupted", "chunk_bounds", "run_tasks"]
+__all__ = ["TasksInterrupted", "WorkersLost", "chunk_bounds", "run_tasks"]
 
 _AUTO_PROGRESS_TASKS = 2
 """``progress=None`` draws a bar (in an interactive session) from this many tasks on."""
@@ -43,6 +43,58 @@ class TasksInterrupted(KeyboardInterrupt):
         )
         self.done = done
         self.n_tasks = n_tasks
+
+
+class WorkersLost(PumaFuzzyError, RuntimeError):
+    """Workers of the executor died (killed, out of memory) and some tasks were lost.
+
+    Each lost task was resubmitted once where the executor still accepted work (a dask
+    Client does; a broken ``ProcessPoolExecutor`` does not). The finished results are kept,
+    as for Ctrl-C.
+
+    Attributes:
+        done: results of the finished tasks by task index.
+        n_tasks: number of tasks submitted.
+        lost: indices of the tasks that never finished.
+        partial: what the study made of ``done`` (a MonteCarloResult, a TuningResult,
+            compare's partial metrics), set by the study that raised it; None here.
+
+    """
+
+    def __init__(self, done: dict[int, Any], n_tasks: int, lost: Sequence[int], cause: str = ""):
+        shown = ", ".join(str(i) for i in list(lost)[:10]) + (", ..." if len(lost) > 10 else "")
+        super().__init__(
+            f"workers of the executor died: {len(lost)} of {n_tasks} tasks lost (tasks "
+            f"{shown}; retried once where the executor allowed{'; ' + cause if cause else ''}); "
+            f"the {len(done)} finished results are in .done (by task index) and the study's "
+            "partial result in .partial: rerun the lost ones on a fresh executor (a "
+            "ProcessPoolExecutor whose worker died is broken for good), or give the workers "
+            "more memory"
+        )
+        self.done = done
+        self.n_tasks = n_tasks
+        self.lost = list(lost)
+        self.partial: Any = None
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (``partial`` is not kept)."""
+        return (type(self), (self.done, self.n_tasks, self.lost))
+
+
+def _worker_lost(exc: BaseException) -> bool:
+    """Tell whether ``exc`` says the worker running a task died (not that the task failed)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(exc, BrokenProcessPool):
+        return True
+    kind = type(exc)
+    module = kind.__module__.split(".")[0]
+    # dask: KilledWorker (the task's workers died allowed-failures times), a lost future
+    return module in ("distributed", "dask") and kind.__name__ in (
+        "KilledWorker",
+        "FutureCancelledError",
+        "CancelledError",
+    )
 
 
 def chunk_bounds(n_items: int, chunk_size: int | None) -> list[tuple[int, int]]:
@@ -95,6 +147,8 @@ def run_tasks(
         ConfigurationError: ``executor`` has no ``submit`` method, or a task is not a tuple.
         TasksInterrupted: Ctrl-C while waiting; the pending futures are cancelled and the
             finished results are in ``.done``.
+        WorkersLost: workers died (a killed process, a dask ``KilledWorker``) and tasks
+            were lost after one resubmission each; the finished results are in ``.done``.
         Exception: the first failing task's own exception, with a note naming the task
             index (Python 3.11+); the pending futures are cancelled.
 
@@ -154,27 +208,65 @@ def _run_on(
     bar: Any,
     desc: str,
 ) -> None:
-    """Submit every task to ``executor`` and collect the results as they complete."""
+    """Submit every task to ``executor`` and collect the results as they complete.
+
+    A task whose worker died is resubmitted once; if that is refused or dies too, the run
+    goes on with the others and ends with :class:`WorkersLost` carrying the finished ones.
+    """
     futures: list[Any] = []
+    retried: set[int] = set()
+    lost: list[int] = []
+    cause = ""
     try:
         for args in tasks:
             futures.append(executor.submit(fn, *args))
-        index = {id(f): i for i, f in enumerate(futures)}
-        for fut in _as_completed(futures):
-            i = index[id(fut)]
-            try:
-                done[i] = fut.result()
-            except KeyboardInterrupt:
-                raise
-            except Exception as exc:
-                _cancel(futures)
-                _note(exc, i, len(tasks), desc)
-                raise
-            if bar is not None:
-                bar.update(1)
+        wave = list(enumerate(futures))
+        while wave:
+            index = {id(f): i for i, f in wave}
+            again: list[tuple[int, Any]] = []
+            for fut in _as_completed([f for _, f in wave]):
+                i = index[id(fut)]
+                try:
+                    done[i] = fut.result()
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:
+                    if not _worker_lost(exc):
+                        _cancel(futures)
+                        _note(exc, i, len(tasks), desc)
+                        raise
+                    cause = cause or f"{type(exc).__name__}: {exc}"
+                    retry = _resubmit(executor, fut, fn, tasks[i]) if i not in retried else None
+                    retried.add(i)
+                    if retry is None:
+                        lost.append(i)
+                    else:
+                        futures.append(retry)
+                        again.append((i, retry))
+                    continue
+                if bar is not None:
+                    bar.update(1)
+            wave = again
     except KeyboardInterrupt as exc:
         _cancel(futures)
         raise TasksInterrupted(done, len(tasks)) from exc
+    if lost:
+        raise WorkersLost(done, len(tasks), sorted(lost), cause)
+
+
+def _resubmit(executor: Any, fut: Any, fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    """Submit a lost task again; None when the executor refuses (a broken process pool).
+
+    A dask future is retried in place (``Future.retry``): submitting the same pure task again
+    would only return the erred one under the same key.
+    """
+    try:
+        if type(fut).__module__.split(".")[0] == "distributed" and hasattr(fut, "retry"):
+            fut.retry()
+            return fut
+        return executor.submit(fn, *args)
+    except Exception:  # noqa: BLE001 - BrokenProcessPool, RuntimeError after shutdown, ...
+        return None
 
 
 def _as_completed(futures: list[Any]) -> Iterator[Any]:

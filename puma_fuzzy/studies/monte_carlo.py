@@ -17,7 +17,7 @@ from ..results.batch_result import BatchInterrupted, BatchResult
 from ..sim.batch import initial_state, per_plant, simulate_batch
 from ..sim.disturbances import MeasurementNoise, _fresh_seed
 from ..viz.batch_plots import plot_error_envelope, plot_metric_distributions
-from .executors import TasksInterrupted, chunk_bounds, run_tasks
+from .executors import TasksInterrupted, WorkersLost, chunk_bounds, run_tasks
 
 __all__ = ["MAX_PLANTS", "MonteCarloResult", "monte_carlo"]
 
@@ -364,6 +364,10 @@ def _chunked(
         )
     except TasksInterrupted as exc:
         return _interrupted(exc, bounds, table, uncertainty, on_interrupt, run_meta)
+    except WorkersLost as exc:  # a dead worker: the finished chunks, as for Ctrl-C
+        if any(isinstance(o, BatchResult) for o in exc.done.values()):
+            exc.partial = _partial(exc.done, bounds, table, uncertainty, run_meta)
+        raise
     for outcome in outcomes:
         if isinstance(outcome, _ChunkDivergence):
             raise DivergenceError(
@@ -376,6 +380,24 @@ def _chunked(
     return MonteCarloResult(table=table, batch=batch, uncertainty=uncertainty, seed=table.seed)
 
 
+def _partial(
+    done: dict[int, Any],
+    bounds: list[tuple[int, int]],
+    table: Any,
+    uncertainty: Any,
+    run_meta: dict[str, Any],
+) -> MonteCarloResult:
+    """Return the finished chunks' plants, in plant order (indices in meta["plants"])."""
+    finished = sorted(i for i, o in done.items() if isinstance(o, BatchResult))
+    plants = np.concatenate([np.arange(*bounds[i]) for i in finished])
+    batch = BatchResult.concatenate([done[i] for i in finished])
+    meta = dict(batch.meta, **run_meta, plants=plants.tolist(), n_plants=int(plants.size))
+    batch = replace(batch, interrupted=True, meta=meta)
+    return MonteCarloResult(
+        table=_table_rows(table, plants), batch=batch, uncertainty=uncertainty, seed=table.seed
+    )
+
+
 def _interrupted(
     exc: TasksInterrupted,
     bounds: list[tuple[int, int]],
@@ -385,23 +407,24 @@ def _interrupted(
     run_meta: dict[str, Any],
 ) -> MonteCarloResult:
     """Return or raise the finished chunks' plants, in plant order, after Ctrl-C."""
-    done = sorted(i for i, o in exc.done.items() if isinstance(o, BatchResult))
-    if done:
-        parts = [exc.done[i] for i in done]
-        plants = np.concatenate([np.arange(*bounds[i]) for i in done])
-        batch = BatchResult.concatenate(parts)
+    if any(isinstance(o, BatchResult) for o in exc.done.values()):
+        partial = _partial(exc.done, bounds, table, uncertainty, run_meta)
     elif isinstance(exc.__cause__, BatchInterrupted) and (
         bounds[0][1] - bounds[0][0] > 1 or len(table) == 1
     ):  # in this process, inside chunk 0 (run without a companion plant)
-        batch = exc.__cause__.result
-        plants = np.arange(bounds[0][0], bounds[0][0] + batch.n_plants)
+        inside = exc.__cause__.result
+        plants = np.arange(bounds[0][0], bounds[0][0] + inside.n_plants)
+        meta = dict(inside.meta, **run_meta, plants=plants.tolist(), n_plants=int(plants.size))
+        partial = MonteCarloResult(
+            table=_table_rows(table, plants),
+            batch=replace(inside, interrupted=True, meta=meta),
+            uncertainty=uncertainty,
+            seed=table.seed,
+        )
     else:
         raise exc  # nothing finished: nothing to keep
-    meta = dict(batch.meta, **run_meta, plants=plants.tolist(), n_plants=int(plants.size))
-    batch = replace(batch, interrupted=True, meta=meta)
-    partial = MonteCarloResult(
-        table=_table_rows(table, plants), batch=batch, uncertainty=uncertainty, seed=table.seed
-    )
+    batch = partial.batch
+    plants = np.asarray(batch.meta["plants"])
     if on_interrupt == "return":
         warnings.warn(
             f"Monte Carlo interrupted: returning {plants.size} of {len(table)} plants "

@@ -25,6 +25,7 @@ from .._validation import whole_number
 from ..errors import ConfigurationError, MissingDependencyError
 from .conditions import Conditions
 from .cost import Cost, term_values
+from .executors import WorkersLost
 from .families import Family
 
 __all__ = [
@@ -484,6 +485,9 @@ def tune(
     except KeyboardInterrupt as exc:
         partial = _result(family, trials, n, None, {}) if trials else None
         raise TuningInterrupted(partial) from exc
+    except WorkersLost as exc:  # a dead worker: the finished batches, as for Ctrl-C
+        exc.partial = _result(family, trials, n, None, {}) if trials else None
+        raise
     finally:
         if bar is not None:
             bar.close()
