@@ -5,7 +5,9 @@ Subcommands:
 - ``scenarios``: list the named scenarios.
 - ``simulate``: one controller on one scenario; saves the result (npz, optional CSV, PNG).
 - ``compare``: every controller on one or more scenarios; writes ``metrics.json``,
-  ``metrics.csv`` and PNG figures (Figure 3 layout, gains, torques, settling bars) to
+  ``metrics.csv`` (after Ctrl-C: ``metrics.partial.json``/``.csv`` of the finished runs,
+  marked ``"partial": true`` with the missing runs listed) and PNG figures (Figure 3
+  layout, gains, torques, settling bars) to
   ``--out DIR`` and prints the table and the plain-words verdicts.
 - ``animate``: a saved result as a standalone meshcat HTML page (needs puma_fuzzy.viz.viewer).
 
@@ -249,14 +251,24 @@ def _write_interrupted(exc: KeyboardInterrupt, out: Path, save_results: bool) ->
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
-    written = [partial.to_json(out / "metrics.json"), partial.to_csv(out / "metrics.csv")]
+    # a marked partial file: never over a complete metrics.json of an earlier run
+    written = [
+        partial.to_json(out / "metrics.partial.json"),
+        partial.to_csv(out / "metrics.partial.csv"),
+    ]
     if save_results:
         for (sname, key), res in partial.results.items():
             written.append(res.save(out / f"result_{sname}_{key}.npz"))
     runs = ", ".join(f"{r.scenario}/{r.controller}" for r in partial.rows)
+    kept = (
+        " (metrics.json of an earlier run left as it was)"
+        if (out / "metrics.json").exists()
+        else ""
+    )
     print(
         f"interrupted: {len(partial.rows)} of {planned} runs had finished ({runs}); wrote "
-        f"{', '.join(str(p) for p in written)} (no figures)",
+        f'{", ".join(str(p) for p in written)} (marked "partial": true, the '
+        f"{len(partial.missing)} missing runs listed; no figures){kept}",
         file=sys.stderr,
     )
     return EXIT_INTERRUPTED
@@ -326,6 +338,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     written: list[Path] = []
     try:
         written += [cmp.to_json(out / "metrics.json"), cmp.to_csv(out / "metrics.csv")]
+        for stale in ("metrics.partial.json", "metrics.partial.csv"):  # an earlier Ctrl-C's
+            (out / stale).unlink(missing_ok=True)
         if args.save_results:
             for (sname, key), res in cmp.results.items():
                 written.append(res.save(out / f"result_{sname}_{key}.npz"))

@@ -136,23 +136,40 @@ def test_ctrl_c_in_compare_writes_the_finished_runs_and_exits_130(files, capsys,
 
     monkeypatch.setattr(Scenario, "run", run_then_interrupt)
     out = files / "cmp"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"rows": "an earlier complete run"}')
     argv = ["compare", "--out", str(out), "--controllers", "ctc,fuzzy,pd_g", "--save-results"]
     assert cli.main([*argv, "--t-final", "0.1", "-q"]) == cli.EXIT_INTERRUPTED == 130
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert "interrupted: 1 of 4 runs had finished (paper/ctc)" in err
-    assert "metrics.json" in err and "metrics.csv" in err
-    doc = json.loads((out / "metrics.json").read_text())
+    assert "metrics.partial.json" in err and "metrics.partial.csv" in err
+    assert "metrics.json of an earlier run left as it was" in err
+    assert (out / "metrics.json").read_text() == '{"rows": "an earlier complete run"}'
+    doc = json.loads((out / "metrics.partial.json").read_text())
+    assert doc["partial"] is True
+    assert doc["missing"] == [
+        {"scenario": "paper", "controller": k} for k in ("fuzzy", "pd_g", "ctc_equal_peak")
+    ]
     assert [r["controller"] for r in doc["rows"]] == ["ctc"]
-    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    rows = list(csv.DictReader((out / "metrics.partial.csv").open()))
     assert [r["joint"] for r in rows] == ["1", "2", "3"]
     saved = SimulationResult.load(out / "result_paper_ctc.npz")
     assert saved.n_samples == 101
     assert sorted(p.name for p in out.iterdir()) == [
-        "metrics.csv",
         "metrics.json",
+        "metrics.partial.csv",
+        "metrics.partial.json",
         "result_paper_ctc.npz",
     ]
+    # the next complete run writes metrics.json and removes the stale partial files
+    monkeypatch.setattr(Scenario, "run", real_run)
+    assert cli.main(["compare", "--out", str(out), "--controllers", "ctc", "--no-plots",
+                     "--t-final", "0.1", "-q"]) == 0  # fmt: skip
+    done = json.loads((out / "metrics.json").read_text())
+    assert done["partial"] is False and done["missing"] == []
+    assert not (out / "metrics.partial.json").exists()
+    assert not (out / "metrics.partial.csv").exists()
 
 
 def test_ctrl_c_before_any_run_finished_writes_nothing(files, capsys, monkeypatch):

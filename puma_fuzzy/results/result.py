@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write
+from .._json import dumps as strict_json
 from ..errors import InputError, MissingDependencyError
 
 __all__ = ["FORMAT_VERSION", "SimulationResult"]
@@ -162,7 +163,7 @@ class SimulationResult:
         if p.suffix != ".npz":
             p = p.with_suffix(p.suffix + ".npz") if p.suffix else p.with_suffix(".npz")
         arrays = {name: getattr(self, name) for name in ARRAY_FIELDS}
-        meta = np.array(json.dumps(self.meta, default=_json_default))
+        meta = np.array(strict_json(self.meta, default=_json_default))
         version = np.array(FORMAT_VERSION, dtype=np.int64)
         return atomic_write(
             p,

@@ -20,7 +20,6 @@ says so in plain words.
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 from collections.abc import Callable, Iterable, Sequence
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from .._files import atomic_write, atomic_write_text
+from .._json import dumps as strict_json
 from .._progress import progress_bar as _progress_bar
 from .._validation import finite_array, positive_number
 from ..control.controllers import (
@@ -149,6 +149,13 @@ class Comparison:
     results: dict[tuple[str, str], SimulationResult] = field(repr=False)
     equal_peak: dict[str, EqualPeakFit]
     scenarios: dict[str, Scenario] = field(repr=False)
+    missing: tuple[tuple[str, str], ...] = ()
+    """(scenario, controller) runs planned but not finished (an interrupted compare)."""
+
+    @property
+    def partial(self) -> bool:
+        """True when some planned runs did not finish (Ctrl-C, lost workers)."""
+        return bool(self.missing)
 
     def __repr__(self) -> str:
         scenarios = ", ".join(self.scenarios)
@@ -286,12 +293,18 @@ class Comparison:
         return "\n".join(lines)
 
     def to_json(self, path: str | os.PathLike[str]) -> Path:
-        """Write rows, equal-peak fits, scenarios and verdicts as JSON (atomically).
+        """Write rows, equal-peak fits, scenarios and verdicts as strict JSON (atomically).
+
+        ``partial`` is true, and ``missing`` lists the (scenario, controller) runs that did
+        not finish, for an interrupted comparison. NaN and inf are written as ``null``
+        (a settling time of ``null`` means the run never settled: ``inf`` in Python).
 
         ``equal_peak_scale`` maps a scenario to its per-joint scales (a list; one number
         in 0.1), ``equal_peak`` to the whole :meth:`EqualPeakFit.as_dict`.
         """
         doc = {
+            "partial": self.partial,
+            "missing": [{"scenario": sc, "controller": key} for sc, key in self.missing],
             "rows": [r.as_dict() for r in self.rows],
             "equal_peak_scale": {k: f.scale.tolist() for k, f in self.equal_peak.items()},
             "equal_peak": {k: f.as_dict() for k, f in self.equal_peak.items()},
@@ -308,7 +321,7 @@ class Comparison:
             },
         }
         return atomic_write_text(
-            path, json.dumps(doc, indent=2, default=_json_safe), what="JSON file"
+            path, strict_json(doc, indent=2, default=_json_safe), what="JSON file"
         )
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
@@ -635,10 +648,13 @@ def compare(
     Raises:
         ConfigurationError: empty, duplicated or unknown scenario or controller names.
         KeyboardInterrupt: Ctrl-C; its ``partial`` attribute holds a :class:`Comparison`
-            of the runs finished so far and ``planned`` the number of runs planned.
+            of the runs finished so far (``.missing`` lists the others) and ``planned`` the
+            number of runs planned.
+        WorkersLost: workers of ``executor`` died and runs were lost; ``partial`` and
+            ``planned`` as for Ctrl-C.
 
     """
-    from .executors import TasksInterrupted, chunk_bounds, run_tasks
+    from .executors import TasksInterrupted, WorkersLost, chunk_bounds, run_tasks
 
     names = _names(
         "scenarios", scenarios, (str, Scenario), ["paper"], "the names `puma-fuzzy scenarios` lists"
@@ -711,7 +727,7 @@ def compare(
             tasks = [(runs[lo:hi],) for lo, hi in bounds]
             try:
                 done = run_tasks(_run_controllers, tasks, executor=executor, progress=False)
-            except TasksInterrupted as exc:
+            except (TasksInterrupted, WorkersLost) as exc:
                 for c, chunk in exc.done.items():
                     for i, res in enumerate(chunk, start=bounds[c][0]):
                         results[(pairs[i][0].name, pairs[i][1])] = res
@@ -725,22 +741,22 @@ def compare(
                 fit_tasks = [fit_task(sc) for sc in scs]
                 try:
                     found = run_tasks(_fit_equal_peak, fit_tasks, executor=executor, progress=False)
-                except TasksInterrupted as exc:
+                except (TasksInterrupted, WorkersLost) as exc:
                     for i, (fit, res) in exc.done.items():
                         keep_fit(scs[i], fit, res)
                     raise
                 for sc, (fit, res) in zip(scs, found, strict=True):
                     keep_fit(sc, fit, res)
                 tick(len(scs))
-    except KeyboardInterrupt as exc:
-        # keep what is done: the caller (e.g. the CLI) can still write the finished runs
-        exc.partial = _assemble(scs, controllers, results, fits)  # type: ignore[attr-defined]
-        exc.planned = len(scs) * per_scenario  # type: ignore[attr-defined]
+    except (KeyboardInterrupt, WorkersLost) as exc:
+        # keep what is done: the caller (e.g. the CLI) writes it as a marked partial file
+        exc.partial = _assemble(scs, controllers, results, fits, with_eq)  # type: ignore[union-attr]
+        exc.planned = len(scs) * per_scenario  # type: ignore[union-attr]
         raise
     finally:
         if bar is not None:
             bar.close()
-    return _assemble(scs, controllers, results, fits)
+    return _assemble(scs, controllers, results, fits, with_eq)
 
 
 def _run_controllers(runs: list[tuple[Any, ...]]) -> list[SimulationResult]:
@@ -767,8 +783,14 @@ def _assemble(
     controllers: Sequence[str],
     results: dict[tuple[str, str], SimulationResult],
     fits: dict[str, EqualPeakFit],
+    with_eq: bool = False,
 ) -> Comparison:
-    """Build the comparison of the finished runs, rows in scenario then controller order."""
+    """Build the comparison of the finished runs, rows in scenario then controller order.
+
+    Planned runs that did not finish are listed in ``missing``.
+    """
+    planned = [*controllers, *(["ctc_equal_peak"] if with_eq else [])]
+    missing = tuple((sc.name, k) for sc in scs for k in planned if (sc.name, k) not in results)
     rows = [
         _row(sc, key, results[(sc.name, key)])
         for sc in scs
@@ -777,7 +799,8 @@ def _assemble(
     ]
     done = {r.scenario for r in rows}
     ordered = {k: results[k] for k in ((r.scenario, r.controller) for r in rows)}
-    return Comparison(tuple(rows), ordered, fits, {s.name: s for s in scs if s.name in done})
+    scenarios = {s.name: s for s in scs if s.name in done}
+    return Comparison(tuple(rows), ordered, fits, scenarios, missing=missing)
 
 
 _MAX_BISECTIONS = 60  # runs of one equal-peak search at most

@@ -28,7 +28,6 @@ for tests and a first look).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from .._json import dumps as strict_json
 from .._validation import positive_number, positive_time, whole_number
 from ..errors import ConfigurationError
 from .conditions import Conditions
@@ -332,7 +332,7 @@ def run_study(
             from .._files import atomic_write_text
 
             report["interrupted"] = True
-            text = json.dumps(report, indent=1, default=_json)
+            text = strict_json(report, indent=1, default=_json)
             atomic_write_text(out_dir / "study.partial.json", text)
         raise
     report["seconds"] = time.perf_counter() - t_start
@@ -340,7 +340,7 @@ def run_study(
     if out_dir is not None:
         from .._files import atomic_write_text
 
-        atomic_write_text(out_dir / "study.json", json.dumps(report, indent=1, default=_json))
+        atomic_write_text(out_dir / "study.json", strict_json(report, indent=1, default=_json))
         from ..viz.study_plots import write_study_figures
 
         report["figures"] = [str(p) for p in write_study_figures(report, out_dir)]

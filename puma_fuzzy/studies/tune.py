@@ -12,7 +12,6 @@ condition by condition (a bootstrap confidence interval of the mean difference).
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from dataclasses import dataclass, field, replace
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .._json import dumps as strict_json
 from .._validation import whole_number
 from ..errors import ConfigurationError, MissingDependencyError
 from .conditions import Conditions
@@ -308,7 +308,7 @@ class TuningResult:
         from .._files import atomic_write_text
 
         p = Path(path)
-        atomic_write_text(p, json.dumps(self.to_dict(), indent=1))
+        atomic_write_text(p, strict_json(self.to_dict(), indent=1))
         return p
 
     def __repr__(self) -> str:
