@@ -282,15 +282,15 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: RampFamily(peak=Param(0.1, 0.9)), "has no parameter"),
         (lambda: FuzzyFamily(peak=Param(0.1, 0.9, per_joint=True)), "one value for all joints"),
         (
-            lambda: tune(FixedGains(Kp=300.0, Kv=35.0), ROBOT, _exact_step(np.zeros(3))),
+            lambda: tune(FixedGains(Kp=300.0, Kv=35.0), ROBOT, _exact_step(np.full(3, 0.01))),
             "nothing to tune",
         ),
         (
-            lambda: tune(FixedGains(), ROBOT, _exact_step(np.zeros(3)), sampler="grid"),
+            lambda: tune(FixedGains(), ROBOT, _exact_step(np.full(3, 0.01)), sampler="grid"),
             "sampler must be",
         ),
         (lambda: tune(FixedGains(), ROBOT, "paper"), "conditions must be Conditions"),
-        (lambda: tune(FixedGains(), ROBOT, _exact_step(np.zeros(3)), n_trials=0), "n_trials"),
+        (lambda: tune(FixedGains(), ROBOT, _exact_step(np.full(3, 0.01)), n_trials=0), "n_trials"),
         (lambda: Conditions.make(ROBOT, errors=np.zeros((2, 4))), "errors must be"),
         (lambda: Conditions.make(UR5), "default reference is the paper's 3-joint"),
         (lambda: _study_settings(lambdas=()), "lambdas must be"),
@@ -301,7 +301,7 @@ def test_front_is_the_nondominated_feasible_set():
         (lambda: Conditions.make(ROBOT, sensor="encoder"), "sensor must be a puma_fuzzy.Sensor"),
         (
             lambda: evaluate(
-                FixedGains(Kp=np.ones(4)), ROBOT, {"Kv": 1.0}, _exact_step(np.zeros(3)), Cost()
+                FixedGains(Kp=np.ones(4)), ROBOT, {"Kv": 1.0}, _exact_step(np.full(3, 0.01)), Cost()
             ),
             "4 values",
         ),

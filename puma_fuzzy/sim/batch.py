@@ -379,6 +379,16 @@ def simulate_batch(
     # ---- states, reference, disturbances, noise -------------------------------------
     q = initial_state("q0", q0, B, n)
     v = initial_state("v0", v0, B, n)
+    for name, state in (("q0", q), ("v0", v)):
+        beyond = ~(np.abs(state) < lim)
+        if beyond.any():
+            b, j = (int(i) for i in np.argwhere(beyond)[0])
+            where = f"{name}[{b}, {j}]" if B > 1 else f"{name}[{j}]"
+            raise ConfigurationError(
+                f"{where} = {float(state[b, j])!r} is at or beyond divergence_limit={lim:g} "
+                f"({'rad' if name == 'q0' else 'rad/s'}): the run would start diverged; "
+                "give an initial state inside the limit, or raise divergence_limit"
+            )
     rk4 = integrator == "rk4"
     t_grid = np.arange(2 * N + 1) * (dt / 2) if rk4 else t
     Qd, Vd, Ad = sample_trajectory(trajectory, t_grid)

@@ -40,6 +40,16 @@ __all__ = ["VELOCITY_SOURCES", "Sensor", "SensorState"]
 VELOCITY_SOURCES = ("sensor", "difference")
 
 
+#: Finest encoder accepted, counts per revolution (2**40: a step of 5.7e-12 rad).
+MAX_COUNTS_PER_REV = 2**40
+
+
+def _short_int(c: int) -> str:
+    """Write an integer out, or as about 1e<digits> when it is long."""
+    text = str(c)
+    return text if len(text) <= 20 else f"about 1e{len(text) - 1}"
+
+
 @dataclass(frozen=True)
 class Sensor:
     r"""The measurement and computation side of the control loop (defaults: an ideal sensor).
@@ -89,6 +99,13 @@ class Sensor:
             raise ConfigurationError(
                 f"counts_per_rev must be a whole number of encoder counts per revolution >= 1, "
                 f"or None for no quantisation; got {c!r}"
+            )
+        if c is not None and c > MAX_COUNTS_PER_REV:
+            raise ConfigurationError(
+                f"counts_per_rev={_short_int(int(c))} exceeds MAX_COUNTS_PER_REV = 2**40 "
+                f"(puma_fuzzy.sim.measurement): a finer step than 2 pi / 2**40 = 5.7e-12 rad is "
+                "lost in the rounding of the angles themselves; use counts_per_rev=None for no "
+                "quantisation"
             )
         if c is not None:
             object.__setattr__(self, "counts_per_rev", int(c))

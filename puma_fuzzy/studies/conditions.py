@@ -120,6 +120,8 @@ class Conditions:
                 int(n_plants), seed, n_bodies=nominal.model.njoints - 1, n_joints=n
             )
             plants = uncertainty.plants(nominal, table)
+        if not E.any():
+            _check_something_to_do(traj, t_final, dt, n)
         qd0 = np.asarray(traj(np.array([0.0]))[0])[0]
         rows = [(p, qd0 - e) for p in plants for e in E]
         sensor = loop.get("sensor")
@@ -226,3 +228,20 @@ class Conditions:
             "q0_deg": np.rad2deg(self.q0).round(6).tolist(),
             "loop": loop,
         }
+
+
+def _check_something_to_do(traj: Any, t_final: float, dt: float, n: int) -> None:
+    """Refuse zero initial errors on a reference that holds still: every run is idle.
+
+    Each run would then stay at rest with zero error and zero torque, and a cost relative
+    to a baseline (ISE / ISE_0) divides by zero later, far from the cause.
+    """
+    t = np.arange(int(round(t_final / dt)) + 1) * dt
+    q_d, v_d, a_d = (np.asarray(x) for x in traj(t))
+    if np.ptp(q_d, axis=0).max() == 0.0 and not v_d.any() and not a_d.any():
+        raise ConfigurationError(
+            f"errors are all zero and the reference holds still: every run would stay at "
+            f"rest with zero error, so there is nothing to tune (a cost relative to a "
+            f"baseline divides by zero); give non-zero initial errors in rad, e.g. "
+            f"errors=np.deg2rad([[3.0] * {n}]), or a moving reference"
+        )

@@ -55,6 +55,13 @@ class Param:
     per_joint: bool = False
 
     def __post_init__(self) -> None:
+        for label in ("low", "high"):
+            x = getattr(self, label)
+            if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
+                raise ConfigurationError(
+                    f"Param {label}={x!r} must be a number (the bound, in the parameter's SI "
+                    "unit); e.g. Param(50.0, 2000.0, log=True)"
+                )
         lo, hi = float(self.low), float(self.high)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ConfigurationError(

@@ -29,6 +29,7 @@ from .executors import WorkersLost
 from .families import Family
 
 __all__ = [
+    "MAX_TRIALS",
     "SAMPLERS",
     "Evaluation",
     "TuningInterrupted",
@@ -328,6 +329,10 @@ class TuningInterrupted(KeyboardInterrupt):
         self.result = result
 
 
+#: Most candidates one :func:`tune` call evaluates (see the ConfigurationError it raises).
+MAX_TRIALS = 10_000
+
+
 # ---- the optimiser loop ------------------------------------------------------------------------
 def _optuna() -> Any:
     try:
@@ -440,15 +445,36 @@ def tune(
     n = int(nominal.nv)
     cost.check(n)
     n_trials = whole_number("n_trials", n_trials, 1)
+    if n_trials > MAX_TRIALS:
+        raise ConfigurationError(
+            f"n_trials={n_trials} exceeds MAX_TRIALS={MAX_TRIALS} (puma_fuzzy.studies.tune): "
+            "optuna's samplers slow down with the square of the history (TPE: 4,800 trials "
+            "cost 200 s of sampling alone on this project's 2-core machine, 10,000 about 15 "
+            "min, 100,000 would take a day); split the budget into several tune() runs with "
+            "different seeds"
+        )
     batch_size = whole_number("batch_size", batch_size, 1)
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**32
+    ):
+        raise ConfigurationError(
+            f"seed={seed!r} must be a whole number in [0, 2**32 - 1] (the sampler's seed), "
+            "or None for a random one; e.g. seed=0"
+        )
     n_batches = -(-n_trials // batch_size)
     options = dict(controller_options or {})
     dists = _distributions(optuna, family, n)
     study = optuna.create_study(
         direction="minimize", sampler=_sampler(optuna, sampler, seed, batch_size)
     )
-    for cand in initial or []:
-        study.enqueue_trial(_flat(family, cand, n))
+    if initial is not None and not isinstance(initial, (list, tuple)):
+        raise ConfigurationError(
+            f"initial must be a list of candidates (dicts: parameter name -> value); got "
+            f"{initial!r}"
+        )
+    flat = [_flat(family, cand, n, i) for i, cand in enumerate(initial or [])]
+    for cand in flat:
+        study.enqueue_trial(cand)
     trials: list[dict[str, Any]] = []
     show = None if (progress is None and n_batches > 4) else bool(progress)
     from .._progress import progress_bar
@@ -531,15 +557,55 @@ def _result(
     )
 
 
-def _flat(family: Family, cand: dict[str, Any], n: int) -> dict[str, float]:
-    """Map a candidate (name -> scalar or (n,)) to optuna's flat parameter names."""
+def _flat(family: Family, cand: dict[str, Any], n: int, index: int = 0) -> dict[str, float]:
+    """Map a candidate (name -> scalar or (n,)) to optuna's flat parameter names.
+
+    Raises ConfigurationError for a missing parameter, a value that is not finite numbers
+    of shape () or (n,), or one outside its Param's [low, high].
+    """
+    where = f"initial[{index}]"
+    if not isinstance(cand, dict):
+        raise ConfigurationError(f"{where} must be a dict of parameter name -> value; got {cand!r}")
+    unknown = sorted(set(cand) - set(family.space))
+    if unknown:
+        raise ConfigurationError(
+            f"{where} names {unknown}, not tuned parameters of this family "
+            f"({sorted(family.space)}); remove them (fixed values belong to the family)"
+        )
     out = {}
     for name, p in family.space.items():
         if name not in cand:
             raise ConfigurationError(
-                f"initial candidate lacks {name!r}; give every tuned parameter"
+                f"{where} lacks {name!r}; give every tuned parameter ({sorted(family.space)})"
             )
-        v = np.broadcast_to(np.asarray(cand[name], dtype=np.float64), (n,))
+        raw = cand[name]
+        try:
+            arr = np.asarray(raw, dtype=np.float64)
+            v = np.broadcast_to(arr, (n,))
+        except (TypeError, ValueError):
+            raise ConfigurationError(
+                f"{where}[{name!r}] = {raw!r} must be a number or {n} numbers (one per joint)"
+            ) from None
+        if not np.isfinite(v).all():
+            raise ConfigurationError(
+                f"{where}[{name!r}] = {raw!r} must be finite (no NaN or inf); give a value in "
+                f"[{p.low:g}, {p.high:g}]"
+            )
+        if p.per_joint or arr.ndim == 0:
+            used = v if p.per_joint else v[:1]
+        else:  # a shared Param given per joint: every entry must be the same value
+            if not (v == v[0]).all():
+                raise ConfigurationError(
+                    f"{where}[{name!r}] = {raw!r}: {name} is one shared value "
+                    "(Param(per_joint=False)); give one number"
+                )
+            used = v[:1]
+        bad = (used < p.low) | (used > p.high)
+        if bad.any():
+            raise ConfigurationError(
+                f"{where}[{name!r}] = {raw!r} lies outside its Param's bounds "
+                f"[{p.low:g}, {p.high:g}]; move it inside, or widen the Param"
+            )
         if p.per_joint:
             out.update({f"{name}[{j}]": float(v[j]) for j in range(n)})
         else:
