@@ -96,3 +96,19 @@ def test_an_initial_state_beyond_the_divergence_limit_is_refused(puma, name, val
     ):
         pf.simulate_batch([puma, puma], pf.classical_ctc(puma), "paper", 0.01, 1e-3,
                           q0=[[0, 0, 0], [0, 0, 50.0]], divergence_limit=10)  # fmt: skip
+
+
+def test_a_run_larger_than_the_available_memory_is_refused_up_front(puma, monkeypatch):
+    from puma_fuzzy.sim import batch
+
+    assert batch.work_bytes(20_000, 3) / 20_000 == pytest.approx(63_000, rel=0.05)  # measured 61
+    monkeypatch.setattr(batch, "available_memory", lambda: 50_000_000)  # 50 MB
+    plants = [puma] * 1000
+    want = (
+        r"needs about 0\.0\d+ GB .* kB per plant of models, workspaces and chunk buffers\), "
+        r"more than the 0\.05 GB of memory available; run fewer plants"
+    )
+    with pytest.raises(ConfigurationError, match=want):
+        pf.simulate_batch(plants, pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)
+    monkeypatch.setattr(batch, "available_memory", lambda: None)  # unknown: not checked
+    pf.simulate_batch(plants[:2], pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)

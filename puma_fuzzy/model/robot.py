@@ -173,7 +173,7 @@ class Robot:
         self._frame_id(end_effector_frame)
         self.end_effector_frame = end_effector_frame
         self.parameters = parameters
-        self._data = model.createData()
+        self._pin_data: Any = None  # made on first use (50 kB for the Puma): see _data
         self._fv = np.array(self.viscous_friction)
         self._fc = np.array(self.coulomb_friction)
         self._friction_law = JointFriction(self._fv, self._fc, friction_model, scale)
@@ -181,7 +181,7 @@ class Robot:
     def __getstate__(self) -> dict[str, Any]:
         """Pickle without the pin.Data workspace (about 89 kB for the Puma); see __setstate__."""
         state = dict(self.__dict__)
-        del state["_data"]
+        state["_pin_data"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -189,7 +189,18 @@ class Robot:
         self.__dict__.update(state)
         for name in _READONLY:  # numpy unpickles arrays writeable
             self.__dict__[name] = _readonly(state[name])
-        self._data = self.model.createData()
+        self.__dict__.setdefault("_pin_data", None)
+
+    @property
+    def _data(self) -> Any:
+        """Pinocchio's workspace, made on first use.
+
+        A plant of a batch never calls it (the batch has its own stacked models), so
+        20,000 Monte Carlo plants do not hold 20,000 workspaces (about 50 kB each for the Puma).
+        """
+        if self._pin_data is None:
+            self._pin_data = self.model.createData()
+        return self._pin_data
 
     def __repr__(self) -> str:
         return (

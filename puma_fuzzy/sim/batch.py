@@ -49,6 +49,12 @@ DEFAULT_MAX_LOG_BYTES = 1.0e9  # bytes: log budget before a run is refused (well
 _COST_PER_PLANT_STEP = 3e-6
 _COST_PER_STEP = 12e-6  # s, the same for one plant (Python call overhead dominates)
 _PROGRESS_SECONDS = 2.0  # show a progress bar when a run is expected to take longer
+#: Bytes per plant and joint a run holds besides its log and chunk buffers: the plant's
+#: Robot (its pin.Model; the pin.Data is made only when used), its share of the stacked
+#: Pinocchio models and workspaces (groups of 20 arms), the controller's and the metrics'
+#: per-row arrays. Measured: 63 kB per Puma plant between 1,000 and 3,000 plants (fuzzy CTC,
+#: peak RSS), of which 14.5 kB are chunk buffers (counted exactly): 16 kB per joint.
+WORK_BYTES_PER_PLANT_JOINT = 16_000
 
 
 def per_plant(name: str, value: Any, B: int, n: int, *, positive: bool = False) -> np.ndarray:
@@ -93,6 +99,31 @@ def initial_state(name: str, value: Any, B: int, n: int) -> np.ndarray:
     return arr.copy()
 
 
+def work_bytes(B: int, n: int) -> int:
+    """Bytes a run of B plants of n joints holds besides its log and reference samples.
+
+    :data:`WORK_BYTES_PER_PLANT_JOINT` per plant and joint, plus the six chunk buffers
+    (``chunk_steps(B) + 1`` steps) and the metrics accumulator with its pending copy.
+    """
+    from .core import chunk_steps
+
+    buffers = 6 * (chunk_steps(B) + 1) * n * 8
+    metrics = 2 * 14 * n * 8
+    return int(B * (n * WORK_BYTES_PER_PLANT_JOINT + buffers + metrics))
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the kernel says are available (Linux MemAvailable), else None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
 def _check_memory(
     N: int,
     B: int,
@@ -107,7 +138,8 @@ def _check_memory(
     """Refuse, before anything is allocated, a run whose arrays would exceed ``budget`` bytes.
 
     Counted: the log (logged signals x samples x B x n), and the samples of the reference
-    and of the disturbances on the step (or RK4 half-step) grid.
+    and of the disturbances on the step (or RK4 half-step) grid, against ``budget``; with
+    every per-plant array (:func:`work_bytes`), against the memory available.
     """
     try:
         budget = float(budget)
@@ -120,6 +152,18 @@ def _check_memory(
     G = 2 * N + 1 if integrator == "rk4" else N + 1
     per_plant = disturbance is not None and isinstance(disturbance, Sequence)
     grid = G * 8 * (1 + n * (3 + (B if per_plant else 1)))
+    if log + grid <= budget:
+        work = work_bytes(B, n)
+        free = available_memory()
+        if free is not None and log + grid + work > free:
+            raise ConfigurationError(
+                f"this run of {N:,} steps x B={B} plants x n={n} joints needs about "
+                f"{(log + grid + work) / 1e9:.3g} GB ({log / 1e9:.3g} GB of log, "
+                f"{grid / 1e9:.3g} GB of samples, {work / B / 1e3:.0f} kB per plant of models, "
+                f"workspaces and chunk buffers), more than the {free / 1e9:.3g} GB of memory "
+                "available; run fewer plants at a time (monte_carlo(..., executor=..., "
+                "chunk_size=...) runs chunks one after another), or log less"
+            )
     if log + grid > budget:
         raise ConfigurationError(
             f"this run of {N:,} steps x B={B} plants x n={n} joints needs "
