@@ -119,3 +119,35 @@ def test_the_accumulator_is_unchanged_by_an_abandoned_prepare():
     assert acc.mark == 10
     for k, v in whole.finish().items():
         np.testing.assert_array_equal(acc.finish()[k], v)
+
+
+def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
+    """SIGINT to the parent: the workers agree on one step; metrics equal the logs' own."""
+    import os
+    import signal
+    import threading
+
+    plants = [puma.perturbed(mass_scale=s) for s in np.linspace(0.8, 1.2, 8)]
+    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            part = pf.simulate_batch(
+                plants,
+                pf.fuzzy_ctc(puma),
+                "paper",
+                40.0,
+                DT,
+                workers=2,
+                engine="python",
+                progress=False,
+                on_interrupt="return",
+            )
+    except KeyboardInterrupt:  # pragma: no cover - the signal arrived outside the run
+        pytest.skip("SIGINT arrived outside simulate_batch")
+    finally:
+        timer.cancel()
+    steps = part.meta["steps_per_worker"]
+    assert len(set(steps)) == 1 and 0 < steps[0] < 40_000, steps
+    _check_against_own_logs(part)

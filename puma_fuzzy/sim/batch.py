@@ -33,7 +33,7 @@ from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
 from .compiled_step import ENGINES
-from .core import Loop, run_loop
+from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
 from .pool import can_fork, run_forked, shared_empty
@@ -484,8 +484,11 @@ def simulate_batch(
     logs = {s: shared_empty((T_log, B, n), log_dtype, shared) for s in log_sig}
     progress_arr = shared_empty((workers,), np.int64, shared)
     progress_arr[:] = 0
-    stop = shared_empty((1,), np.int64, shared)
-    stop[:] = 0
+    # [flag, agreed stop step, the step each worker reached] (sim/pool.py)
+    stop = shared_empty((2 + workers if shared else 1,), np.int64, shared)
+    stop[:] = -1
+    stop[0] = 0
+    bounds = np.linspace(0, B, workers + 1).round().astype(int)
     loop = Loop(
         plant=plant_dyn,
         controller=bound,
@@ -510,6 +513,7 @@ def simulate_batch(
         transient=float(transient),
         sensor=None if sensor is None else sensor.state(v, hold * dt),
         engine=engine,
+        chunk=chunk_steps(int(np.diff(bounds).max())),  # one chunk length for every worker
     )
     joint_names = list(getattr(plants[0], "joint_names", [f"joint{j + 1}" for j in range(n)]))
     run_meta: dict[str, Any] = {
@@ -544,7 +548,6 @@ def simulate_batch(
         label = run_meta["controller"] if B == 1 else f"B={B}"
         bar = tqdm(total=N, desc=f"simulate {label}", unit="step", leave=False)
 
-    bounds = np.linspace(0, B, workers + 1).round().astype(int)
     t_start = _time.perf_counter()
     try:
         if workers == 1:

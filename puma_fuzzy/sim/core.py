@@ -76,6 +76,8 @@ class Loop:
         band, transient: metric settings (rad per joint, s).
         engine: "auto" (the compiled step where it applies, else the Python loop),
             "python" or "compiled" (refused where it does not apply).
+        chunk: steps per chunk (0: :func:`chunk_steps` of the rows); forked workers share
+            one, so their chunk boundaries, and the step where a stop ends them, agree.
 
     """
 
@@ -102,6 +104,7 @@ class Loop:
     transient: float
     sensor: Any = None
     engine: str = "auto"
+    chunk: int = 0
 
     @property
     def n_rows(self) -> int:
@@ -144,7 +147,7 @@ def run_loop(
     one = B == 1
     disturbed = bool(D.any())  # no disturbance: skip the addition (tau + 0 is tau)
     log_idx = loop.log_idx
-    C = chunk_steps(B)
+    C = loop.chunk or chunk_steps(B)
     buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
     bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
@@ -267,7 +270,7 @@ def run_loop(
                     arr[0] = arr[row]
                 st["chunk_start"] = k
                 row = 0
-                if k < N and stop[0]:
+                if k < N and stop[0] and _stop_here(stop, k):
                     interrupted = True
                     break
             if k == N:
@@ -337,6 +340,17 @@ def run_loop(
     }
 
 
+def _stop_here(stop: Any, k: int) -> bool:
+    """Tell whether a run asked to stop ends at chunk boundary k.
+
+    A plain flag array stops at once; a forked worker's flag (``sim/pool.py``) has ``agree(k)``,
+    which returns True only at the step all workers agreed on, so every row of a partial
+    result ends at the same step.
+    """
+    agree = getattr(stop, "agree", None)
+    return True if agree is None else bool(agree(k))
+
+
 def _copy_logs(
     logs: dict[str, np.ndarray], buf: dict[str, np.ndarray], log_idx: np.ndarray, lo: int,
     s0: int, k_last: int,
@@ -373,7 +387,7 @@ def _run_compiled(
     flag are the Python loop's; the steps in between are one kernel call.
     """
     B, n = q.shape
-    N, C, hold = loop.N, chunk_steps(B), loop.hold
+    N, C, hold = loop.N, loop.chunk or chunk_steps(B), loop.hold
     D = loop.D if loop.D.ndim == 3 else loop.D[:, None, :]
     disturbed = bool(D.any())
     noise = loop.noise
@@ -406,7 +420,7 @@ def _run_compiled(
             state[1] = 0
             if k == N:
                 return False
-            if stop[0]:
+            if stop[0] and _stop_here(stop, k):
                 return True
         elif code == cs.NEED_NOISE:
             st["written"] = k

@@ -5,7 +5,9 @@ plants, the controller's per-row parameters, noise streams and states sliced tog
 writes its columns of the log arrays, which live in anonymous shared memory. Workers die with
 their parent: the kernel sends them SIGKILL when the parent dies (``PR_SET_PDEATHSIG``,
 Linux), and a worker whose parent changed exits at its next chunk. Ctrl-C in the
-parent sets the shared stop flag; workers finish their chunk and report what they computed.
+parent sets the shared stop flag; each worker posts the chunk boundary it reached, the
+parent picks the largest, and every worker runs to that step and reports: the rows of all
+workers end at the same step.
 Inside a daemonic process (a pool worker, a dask worker) nothing forks: :func:`can_fork`.
 """
 
@@ -16,6 +18,7 @@ import mmap
 import os
 import signal
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -88,6 +91,7 @@ def run_forked(
             conns.append(parent_conn)
     except BaseException:  # Ctrl-C while starting: stop the started workers, then re-raise
         stop[0] = 1
+        stop[1] = 0  # at once: no agreement on a common step
         for p in procs:
             p.join(5.0)
             if p.is_alive():
@@ -109,6 +113,7 @@ def run_forked(
                 elif not procs[w].is_alive() and not conns[w].poll(0):
                     outcomes[w] = ("error", _died(w, procs[w].exitcode))
                     pending.discard(w)
+            _agree_on_stop(stop, pending, outcomes)
             if bar is not None:
                 bar.update(max(0, int(progress.min()) - bar.n))
         except KeyboardInterrupt:
@@ -121,6 +126,50 @@ def run_forked(
             raise o[1]
     results = [o[1] for o in outcomes]
     return results, interrupted or any(r["interrupted"] for r in results)
+
+
+def _agree_on_stop(stop: np.ndarray, pending: set[int], outcomes: list[Any]) -> None:
+    """Set the step every worker ends at, once each running one has posted where it stopped.
+
+    The step is the largest chunk boundary posted, or the last step of a worker that
+    finished. ``stop`` = [flag, agreed step (-1: not yet), step reached by worker w at 2 + w (-1)].
+    """
+    if not stop[0] or stop[1] >= 0 or any(stop[2 + w] < 0 for w in pending):
+        return
+    reached = [int(stop[2 + w]) for w in range(len(outcomes)) if stop[2 + w] >= 0]
+    for o in outcomes:
+        if o is not None and o[0] == "ok":
+            reached.append(int(o[1]["written"]) - 1)
+    stop[1] = max(reached) if reached else 0
+
+
+class _WorkerStop:
+    """A worker's view of the shared stop array: ``stop[0]`` the flag, ``agree(k)`` the step.
+
+    At its first chunk boundary after the flag, a worker posts that step, waits until the
+    parent has agreed on the step every worker ends at (:func:`_agree_on_stop`), and runs on
+    to it: the rows of every worker then stop at the same step, so the partial result's
+    metrics cover exactly its logs.
+    """
+
+    def __init__(self, shared: np.ndarray, w: int, parent: int):
+        self.shared, self.w, self.parent = shared, w, parent
+
+    def __getitem__(self, i: int) -> Any:
+        return self.shared[i]
+
+    def __setitem__(self, i: int, value: Any) -> None:
+        self.shared[i] = value
+
+    def agree(self, k: int) -> bool:
+        sh = self.shared
+        if sh[2 + self.w] < 0:
+            sh[2 + self.w] = k
+        while sh[1] < 0:
+            time.sleep(0.001)
+            if os.getppid() != self.parent:  # orphaned: nobody will agree
+                os._exit(1)
+        return k >= int(sh[1])
 
 
 def _died(w: int, code: Any) -> RuntimeError:
@@ -155,7 +204,8 @@ def _worker(
 
     try:
         views = {name: arr[:, lo:hi] for name, arr in logs.items()}
-        out = run_loop(loop.rows(lo, hi), views, tick, stop, catch_interrupt=False)
+        flag = _WorkerStop(stop, w, parent) if stop.shape[0] > 2 + w else stop
+        out = run_loop(loop.rows(lo, hi), views, tick, flag, catch_interrupt=False)
         conn.send(("ok", out))
     except BaseException as exc:  # report every failure to the parent
         try:
