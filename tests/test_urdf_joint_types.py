@@ -287,3 +287,26 @@ def test_unsupported_joint_error_pickles_whole():
     err = UnsupportedJointError("msg", element="j", joint_type="planar")
     back = pickle.loads(pickle.dumps(err))
     assert (str(back), back.element, back.joint_type) == ("msg", "j", "planar")
+
+
+def test_a_continuous_joint_robot_through_monte_carlo_and_the_viewer(tmp_path):
+    """The rest of the pipeline on a one-joint continuous robot: Monte Carlo, HTML export."""
+    from puma_fuzzy.studies.uncertainty import PlantUncertainty, Uniform
+    from puma_fuzzy.viz import viewer as V
+
+    text = _pendulum("continuous", '<limit effort="20" velocity="30"/>').replace(
+        '<link name="bob">',
+        '<link name="bob"><visual><origin xyz="0 0 -0.5"/><geometry><sphere radius="0.05"/>'
+        "</geometry></visual>",
+    )
+    robot = _load(text)
+    traj = CallableTrajectory(lambda t: (np.array([4.0 * t]), np.array([4.0]), np.array([0.0])), 1)
+    unc = PlantUncertainty(mass_scale=Uniform(0.8, 1.2))
+    mc = pf.monte_carlo(
+        robot, pf.fuzzy_ctc(robot), traj, 1.0, 1e-3, unc, 4, 0, progress=False, transient=0.5
+    )
+    assert mc.batch.n_plants == 4 and np.isfinite(mc.batch.metrics["rms_error"]).all()
+    assert mc.batch.q[-1, :, 0].min() > math.pi  # past the wrap angle, unwrapped
+    res = pf.simulate(robot, pf.classical_ctc(robot), traj, t_final=1.0, dt=1e-3)
+    path = V.export_html(res, tmp_path / "spin.html", robot, fps=10.0)
+    assert path.stat().st_size > 10_000

@@ -40,6 +40,7 @@ from .._validation import positive_number, positive_time, whole_number
 from ..errors import ConfigurationError
 from .conditions import Conditions
 from .cost import Cost
+from .executors import WorkersLost
 from .families import FixedGains, FuzzyFamily, Param, RampFamily
 from .tune import evaluate, tune
 
@@ -304,8 +305,9 @@ def run_study(
     Returns the JSON-ready report: settings; per condition set the classical CTC's held-out
     evaluation, per family every tuning run (every trial), the Pareto fronts, the held-out
     evaluations of the winners per sampler, paired comparisons against the fixed gains;
-    the verdicts. ``log(msg)`` receives one line per tuning run. Ctrl-C writes the finished
-    condition sets to ``study.partial.json`` in ``out`` and re-raises.
+    the verdicts. ``log(msg)`` receives one line per tuning run. Ctrl-C (or workers of an
+    executor lost: ``WorkersLost``) writes the finished condition sets to
+    ``study.partial.json`` in ``out`` and re-raises.
     """
     from ..model.puma import load_puma
 
@@ -327,7 +329,7 @@ def run_study(
             report["sets"][set_name] = entry
             for fam, by_sampler in entry["paired_vs_fixed"].items():
                 report["verdicts"].append(f"[{set_name}] " + _verdict(fam, by_sampler))
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, WorkersLost):  # Ctrl-C or dead workers
         if out_dir is not None:  # the finished condition sets are kept
             from .._files import atomic_write_text
 
