@@ -310,3 +310,25 @@ def test_a_continuous_joint_robot_through_monte_carlo_and_the_viewer(tmp_path):
     res = pf.simulate(robot, pf.classical_ctc(robot), traj, t_final=1.0, dt=1e-3)
     path = V.export_html(res, tmp_path / "spin.html", robot, fps=10.0)
     assert path.stat().st_size > 10_000
+
+
+def test_example_robot_datas_continuous_double_pendulum_loads_unbounded():
+    robot = pf.load_robot("double_pendulum_continuous")
+    ref = robot_loaders()["double_pendulum_continuous"]().robot.model
+    assert [ref.joints[j].shortname() for j in (1, 2)] == ["JointModelRUBX"] * 2
+    assert robot.nq == robot.nv == 2 and np.isinf(robot.q_min).all()
+    assert robot.visual_model is not None and robot.visual_model.ngeoms > 0
+    data = ref.createData()
+    q, v, tau = np.array([2.5, -4.0]), np.array([0.3, -1.0]), np.array([0.1, 0.2])
+    np.testing.assert_allclose(
+        robot.forward_dynamics(q, v, tau, friction=False),
+        pin.aba(ref, data, _pin_q(ref, q), v, tau),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+def robot_loaders():
+    from example_robot_data import robots_loader
+
+    return robots_loader.ROBOTS

@@ -485,9 +485,12 @@ def urdf_friction(model: pin.Model, summary: UrdfSummary) -> tuple[np.ndarray, n
     return fv, fc
 
 
-def _geometry(model: pin.Model, path: Path, kind: Any) -> pin.GeometryModel | None:
+def _geometry(
+    model: pin.Model, path: Path, kind: Any, dirs: list[Path] | None = None
+) -> pin.GeometryModel | None:
+    package_dirs = [str(d) for d in (dirs or [path.parent])]
     try:
-        return pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=[str(path.parent)])
+        return pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=package_dirs)
     except Exception as exc:  # meshes that cannot be found: dynamics still work
         warnings.warn(f"no {kind} geometry for {path}: {exc}", RuntimeWarning, stacklevel=3)
         return None
@@ -594,9 +597,10 @@ def _robot_from_name(name: str, mimic: str = "refuse", **options: Any) -> Robot:
     if names == sorted(summary.placements):  # fixed base, as the file describes it
         if "continuous" in summary.joint_types.values():  # (cos, sin) joints: rebuild
             model = build_checked_model(summary, str(path), path=path, mimic=mimic)
-            dirs = [str(loader.model_path), str(path.parent)]
+            root = Path(loader.model_path)  # .../share/example-robot-data/robots
+            dirs = [root.parent.parent, root, path.parent]  # package://example-robot-data/...
             visual, collision = (
-                pin.buildGeomFromUrdf(model, str(path), kind, package_dirs=dirs)
+                _geometry(model, path, kind, dirs)
                 for kind in (pin.GeometryType.VISUAL, pin.GeometryType.COLLISION)
             )
         else:
