@@ -89,6 +89,8 @@ def _worker_lost(exc: BaseException) -> bool:
         return True
     kind = type(exc)
     module = kind.__module__.split(".")[0]
+    if module in ("loky", "joblib") and kind.__name__ == "TerminatedWorkerError":
+        return True
     # dask: KilledWorker (the task's workers died allowed-failures times), a lost future
     return module in ("distributed", "dask") and kind.__name__ in (
         "KilledWorker",
