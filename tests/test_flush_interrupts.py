@@ -128,7 +128,7 @@ def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
     import threading
 
     plants = [puma.perturbed(mass_scale=s) for s in np.linspace(0.8, 1.2, 8)]
-    timer = threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT))
+    timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGINT))  # setup: about 1 s
     timer.start()
     try:
         with warnings.catch_warnings():
@@ -137,7 +137,7 @@ def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
                 plants,
                 pf.fuzzy_ctc(puma),
                 "paper",
-                40.0,
+                100.0,  # s: several seconds of work, so that the SIGINT lands inside the run
                 DT,
                 workers=2,
                 engine="python",
@@ -149,5 +149,5 @@ def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
     finally:
         timer.cancel()
     steps = part.meta["steps_per_worker"]
-    assert len(set(steps)) == 1 and 0 < steps[0] < 40_000, steps
+    assert len(set(steps)) == 1 and 0 < steps[0] < 100_000, steps
     _check_against_own_logs(part)
