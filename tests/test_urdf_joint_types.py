@@ -157,7 +157,10 @@ def test_generated_chains_simulate_as_pinocchio_says(chain, kind):
     make = {"ctc": pf.classical_ctc, "fuzzy": pf.fuzzy_ctc, "pd": pf.pd_gravity}[kind]
     traj = _sine(n, 0.3)
     dt = 1e-3
-    res = pf.simulate(robot, make(robot), traj, t_final=0.02, dt=dt, divergence_limit=1e8)
+    # the Python loop: a compiled step would build one library per random structure
+    res = pf.simulate(
+        robot, make(robot), traj, t_final=0.02, dt=dt, divergence_limit=1e8, engine="python"
+    )
     assert res.q.shape == (21, n)
     for k in range(res.t.size - 1):
         tau = res.tau[k] - robot.friction(res.v[k])
