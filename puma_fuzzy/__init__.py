@@ -37,6 +37,7 @@ from .errors import (
     PumaFuzzyError,
     UnsupportedJointError,
     ViewerError,
+    WorkersLost,
 )
 from .fuzzy import FuzzySystem, FuzzyVariable, Rule, paper_fis, zhao_fis
 from .model.batch_dynamics import BatchDynamics, stack_models
@@ -96,6 +97,7 @@ __all__ = [
     "MissingDependencyError",
     "ModelError",
     "UnsupportedJointError",
+    "WorkersLost",
     "PumaFuzzyError",
     "ViewerError",
     "errors",

@@ -8,6 +8,7 @@ value, what was expected, and how to fix it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 
@@ -82,6 +83,52 @@ class DivergenceError(PumaFuzzyError, RuntimeError):
     def __reduce__(self) -> tuple[Any, ...]:
         """Pickle as the constructor call (an error raised in a worker process arrives whole)."""
         return (type(self), (str(self), self.time, self.joint, self.result))
+
+
+class WorkersLost(PumaFuzzyError, RuntimeError):
+    """Workers died (killed, out of memory) and some of their work was lost.
+
+    Raised by :func:`~puma_fuzzy.studies.executors.run_tasks` (tasks on an executor) and by
+    :func:`~puma_fuzzy.simulate_batch` (a forked batch worker; ``done`` and ``lost`` then
+    index workers, and ``partial`` is the BatchResult whose lost plants are NaN). Each lost
+    task was resubmitted once where the executor still accepted work (a dask Client does; a
+    broken ``ProcessPoolExecutor`` does not). The finished results are kept, as for Ctrl-C.
+
+    Attributes:
+        done: results of the finished tasks by task index.
+        n_tasks: number of tasks submitted.
+        lost: indices of the tasks that never finished.
+        partial: what the study made of ``done`` (a MonteCarloResult, a TuningResult,
+            compare's partial metrics), set by the study that raised it; None here.
+
+    """
+
+    def __init__(
+        self,
+        done: dict[int, Any],
+        n_tasks: int,
+        lost: Sequence[int],
+        cause: str = "",
+        message: str | None = None,
+    ):
+        shown = ", ".join(str(i) for i in list(lost)[:10]) + (", ..." if len(lost) > 10 else "")
+        super().__init__(
+            message
+            or f"workers of the executor died: {len(lost)} of {n_tasks} tasks lost (tasks "
+            f"{shown}; retried once where the executor allowed{'; ' + cause if cause else ''}); "
+            f"the {len(done)} finished results are in .done (by task index) and the study's "
+            "partial result in .partial: rerun the lost ones on a fresh executor (a "
+            "ProcessPoolExecutor whose worker died is broken for good), or give the workers "
+            "more memory"
+        )
+        self.done = done
+        self.n_tasks = n_tasks
+        self.lost = list(lost)
+        self.partial: Any = None
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        """Pickle as the constructor call (``partial`` is not kept)."""
+        return (type(self), (self.done, self.n_tasks, self.lost, "", str(self)))
 
 
 class ViewerError(PumaFuzzyError, RuntimeError):

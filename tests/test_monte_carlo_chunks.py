@@ -107,13 +107,15 @@ def test_errors_name_the_fix(nominal):
 
 
 def test_divergence_names_the_global_plant(nominal):
-    # plant 6 alone starts far outside the divergence limit
-    q0 = np.zeros((N, 3))
-    q0[6] = 50.0
+    # plant 6 alone starts just inside the divergence limit, moving out: it leaves it at
+    # its first step (a start beyond the limit is refused up front)
+    q0, v0 = np.zeros((N, 3)), np.zeros((N, 3))
+    q0[6] = v0[6] = 39.99
+    kw = dict(q0=q0, v0=v0, on_divergence="raise", divergence_limit=40.0)
     with pytest.raises(DivergenceError, match=r"^plant 6 diverged"):
-        _run(nominal, workers=1, q0=q0, on_divergence="raise", divergence_limit=40.0)
+        _run(nominal, workers=1, **kw)
     with pytest.raises(DivergenceError, match=r"^plant 6 diverged") as info:
-        _run(nominal, chunk_size=4, q0=q0, on_divergence="raise", divergence_limit=40.0)
+        _run(nominal, chunk_size=4, **kw)
     assert info.value.result.n_plants == 4  # the partial result of its chunk (plants 4-7)
 
 

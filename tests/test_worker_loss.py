@@ -161,3 +161,40 @@ def test_dask_reports_a_task_lost_twice_and_keeps_the_others(strict_dask_client)
     assert 1 in err.value.lost
     assert set(err.value.done) | set(err.value.lost) == {0, 1, 2, 3}
     assert all(err.value.done[i] == i * i for i in err.value.done)
+
+
+class _KillInWorker(Controller):
+    """PD control that SIGKILLs a forked batch worker holding ``rows`` rows at a given call."""
+
+    def __init__(self, robot, rows: int, at_call: int):
+        super().__init__(robot, name="PD killing one worker")
+        self.kill_rows, self.at_call, self.calls = rows, at_call, 0
+        self.parent = os.getpid()
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        self.calls += 1
+        if os.getpid() != self.parent and q.shape[0] == self.kill_rows:
+            if self.calls == self.at_call:
+                os.kill(os.getpid(), signal.SIGKILL)
+        return 100.0 * (q_d - q) + 20.0 * (v_d - v)
+
+
+def test_a_killed_forked_batch_worker_keeps_the_other_workers_rows(puma):
+    """7 plants on 2 workers (4 + 3 rows): the 3-row worker dies; the 4 rows are kept."""
+    plants = [puma.perturbed(mass_scale=s) for s in np.linspace(0.8, 1.2, 7)]
+    ctrl = _KillInWorker(puma, rows=3, at_call=2500)
+    kw = dict(workers=2, engine="python", progress=False, transient=0.5)
+    with pytest.raises(WorkersLost, match=r"batch worker 1 of 2 died .* plants 4..6 NaN") as err:
+        pf.simulate_batch(plants, ctrl, "paper", 5.0, 1e-3, **kw)
+    part = err.value.partial
+    assert err.value.lost == [1] and part.interrupted
+    assert part.meta["lost_plants"] == [4, 5, 6]
+    assert 0 < part.n_steps <= 5000  # the other worker may have finished first
+    assert np.isnan(part.metrics["iae"][4:]).all() and np.isnan(part.q[:, 4:]).all()
+    ctrl = _KillInWorker(puma, rows=0, at_call=-1)
+    whole = pf.simulate_batch(plants[:4], ctrl, "paper", 5.0, 1e-3, **dict(kw, workers=1))
+    k = part.t.size
+    np.testing.assert_array_equal(part.q[:, :4], whole.q[:k])
+    for i in range(4):  # the kept rows: metrics of their own logs, as for Ctrl-C
+        again = pf.compute_metrics(part.plant(i), band=part.band, transient=part.transient)
+        np.testing.assert_allclose(part.metrics["iae"][i], again.iae, rtol=1e-12)

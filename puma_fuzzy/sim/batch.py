@@ -27,7 +27,7 @@ from .._validation import (
     whole_steps,
 )
 from ..contracts import Controller, check_rows
-from ..errors import ConfigurationError, DivergenceError, InputError
+from ..errors import ConfigurationError, DivergenceError, InputError, WorkersLost
 from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
@@ -97,6 +97,34 @@ def initial_state(name: str, value: Any, B: int, n: int) -> np.ndarray:
             f"(shape ({B}, {n})) or one state ({n},) for all"
         )
     return arr.copy()
+
+
+def _lost_rows(
+    outcomes: list[Any], bounds: np.ndarray, logs: dict[str, np.ndarray], n: int
+) -> list[dict[str, Any]]:
+    """Outcomes with the rows of the dead workers as NaN (their logs too), nothing diverged."""
+    alive = [o for o in outcomes if o is not None]
+    steps = min(o["written"] for o in alive)
+    out = []
+    for w, o in enumerate(outcomes):
+        if o is not None:
+            out.append(o)
+            continue
+        rows = int(bounds[w + 1] - bounds[w])
+        for arr in logs.values():
+            arr[:, int(bounds[w]) : int(bounds[w + 1])] = np.nan
+        out.append(
+            {
+                "metrics": {k: np.full((rows, n), np.nan) for k in METRIC_NAMES},
+                "diverged": np.zeros(rows, bool),
+                "t_div": np.full(rows, np.inf),
+                "written": steps,
+                "interrupted": True,
+                "divergence": None,
+                "dynamics": alive[0]["dynamics"],
+            }
+        )
+    return out
 
 
 def work_bytes(B: int, n: int) -> int:
@@ -328,6 +356,9 @@ def simulate_batch(
         DivergenceError: a plant diverged (``on_divergence="raise"``); ``.result`` is the
             partial :class:`BatchResult`; the message names the plant.
         BatchInterrupted: Ctrl-C (``on_interrupt="raise"``).
+        WorkersLost: a forked worker died (SIGKILL, out of memory); the others stop at an
+            agreed step and ``.partial`` is the BatchResult up to it, the lost plants NaN
+            (``meta["lost_plants"]``).
 
     """
     # ---- plants, times, modes --------------------------------------------------------
@@ -556,16 +587,20 @@ def simulate_batch(
                 if bar is not None:
                     bar.update(k - bar.n)
 
-            outcomes = [run_loop(loop, logs, tick, stop, catch_interrupt=True)]
-            interrupted = bool(outcomes[0]["interrupted"])
+            here = run_loop(loop, logs, tick, stop, catch_interrupt=True)
+            raw: list[dict[str, Any] | None] = [here]
+            interrupted = bool(here["interrupted"])
         else:
-            outcomes, interrupted = run_forked(loop, bounds, logs, progress_arr, stop, bar)
+            raw, interrupted = run_forked(loop, bounds, logs, progress_arr, stop, bar)
     finally:
         if bar is not None:
             bar.close()
     wall = _time.perf_counter() - t_start
 
     # ---- merge -------------------------------------------------------------------------
+    lost = [w for w, o in enumerate(raw) if o is None]  # forked workers that died
+    outcomes = _lost_rows(raw, bounds, logs, n) if lost else [o for o in raw if o is not None]
+    interrupted = interrupted or bool(lost)
     written = min(o["written"] for o in outcomes)
     metrics = {k: np.concatenate([o["metrics"][k] for o in outcomes]) for k in METRIC_NAMES}
     diverged = np.concatenate([o["diverged"] for o in outcomes])
@@ -614,6 +649,23 @@ def simulate_batch(
                 joint=j,
                 result=result,
             )
+    if lost:
+        plants_lost = [i for w in lost for i in range(int(bounds[w]), int(bounds[w + 1]))]
+        result.meta["lost_plants"] = plants_lost
+        error = WorkersLost(
+            {w: None for w in range(workers) if w not in lost},
+            workers,
+            lost,
+            message=(
+                f"batch worker{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost))} of "
+                f"{workers} died (killed, or out of memory) at about t={result.t_end:.6g} s; "
+                f"the other workers stopped there: .partial holds the run up to that time, "
+                f"plants {plants_lost[0]}..{plants_lost[-1]} NaN (meta['lost_plants']); run "
+                "with fewer workers= or fewer plants per run if memory is short"
+            ),
+        )
+        error.partial = result
+        raise error
     if interrupted:
         if on_interrupt == "return":
             warnings.warn(

@@ -66,10 +66,12 @@ def run_forked(
     progress: np.ndarray,
     stop: np.ndarray,
     bar: Any,
-) -> tuple[list[dict[str, Any]], bool]:
+) -> tuple[list[dict[str, Any] | None], bool]:
     """Run the row slices ``bounds[w]:bounds[w+1]`` in forked workers; return their outcomes.
 
-    Returns (outcomes in row order, interrupted). A worker's exception is re-raised here.
+    Returns (outcomes in row order, interrupted). A worker's exception is re-raised here. A
+    worker that died without a word (SIGKILL, the out-of-memory killer) stops the others at
+    an agreed step and leaves None as its outcome: the caller keeps the others' rows.
     """
     import multiprocessing as mp
 
@@ -108,10 +110,12 @@ def run_forked(
                         outcomes[w] = conns[w].recv()
                     except EOFError:
                         procs[w].join(1.0)
-                        outcomes[w] = ("error", _died(w, procs[w].exitcode))
+                        outcomes[w] = ("died", _died(w, procs[w].exitcode))
+                        stop[0] = 1  # the others stop at an agreed step and report
                     pending.discard(w)
                 elif not procs[w].is_alive() and not conns[w].poll(0):
-                    outcomes[w] = ("error", _died(w, procs[w].exitcode))
+                    outcomes[w] = ("died", _died(w, procs[w].exitcode))
+                    stop[0] = 1
                     pending.discard(w)
             _agree_on_stop(stop, pending, outcomes)
             if bar is not None:
@@ -124,8 +128,10 @@ def run_forked(
     for o in outcomes:
         if o[0] == "error":
             raise o[1]
-    results = [o[1] for o in outcomes]
-    return results, interrupted or any(r["interrupted"] for r in results)
+    if all(o[0] == "died" for o in outcomes):
+        raise outcomes[0][1]  # nothing finished: nothing to keep
+    results = [o[1] if o[0] == "ok" else None for o in outcomes]
+    return results, interrupted or any(r["interrupted"] for r in results if r is not None)
 
 
 def _agree_on_stop(stop: np.ndarray, pending: set[int], outcomes: list[Any]) -> None:

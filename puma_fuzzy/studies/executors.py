@@ -17,7 +17,7 @@ from typing import Any
 
 from .._progress import progress_bar
 from .._validation import whole_number
-from ..errors import ConfigurationError, PumaFuzzyError
+from ..errors import ConfigurationError, WorkersLost
 
 __all__ = ["TasksInterrupted", "WorkersLost", "chunk_bounds", "run_tasks"]
 
@@ -43,42 +43,6 @@ class TasksInterrupted(KeyboardInterrupt):
         )
         self.done = done
         self.n_tasks = n_tasks
-
-
-class WorkersLost(PumaFuzzyError, RuntimeError):
-    """Workers of the executor died (killed, out of memory) and some tasks were lost.
-
-    Each lost task was resubmitted once where the executor still accepted work (a dask
-    Client does; a broken ``ProcessPoolExecutor`` does not). The finished results are kept,
-    as for Ctrl-C.
-
-    Attributes:
-        done: results of the finished tasks by task index.
-        n_tasks: number of tasks submitted.
-        lost: indices of the tasks that never finished.
-        partial: what the study made of ``done`` (a MonteCarloResult, a TuningResult,
-            compare's partial metrics), set by the study that raised it; None here.
-
-    """
-
-    def __init__(self, done: dict[int, Any], n_tasks: int, lost: Sequence[int], cause: str = ""):
-        shown = ", ".join(str(i) for i in list(lost)[:10]) + (", ..." if len(lost) > 10 else "")
-        super().__init__(
-            f"workers of the executor died: {len(lost)} of {n_tasks} tasks lost (tasks "
-            f"{shown}; retried once where the executor allowed{'; ' + cause if cause else ''}); "
-            f"the {len(done)} finished results are in .done (by task index) and the study's "
-            "partial result in .partial: rerun the lost ones on a fresh executor (a "
-            "ProcessPoolExecutor whose worker died is broken for good), or give the workers "
-            "more memory"
-        )
-        self.done = done
-        self.n_tasks = n_tasks
-        self.lost = list(lost)
-        self.partial: Any = None
-
-    def __reduce__(self) -> tuple[Any, ...]:
-        """Pickle as the constructor call (``partial`` is not kept)."""
-        return (type(self), (self.done, self.n_tasks, self.lost))
 
 
 def _worker_lost(exc: BaseException) -> bool:

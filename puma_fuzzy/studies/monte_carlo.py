@@ -195,18 +195,25 @@ def monte_carlo(
             chunk_size,
         )
     plants = uncertainty.plants(nominal, table)
-    batch = simulate_batch(
-        plants,
-        controller,
-        trajectory,
-        t_final,
-        dt,
-        log_every=log_every,
-        signals=signals,
-        on_divergence=on_divergence,
-        meta=meta,
-        **batch_kwargs,
-    )
+    try:
+        batch = simulate_batch(
+            plants,
+            controller,
+            trajectory,
+            t_final,
+            dt,
+            log_every=log_every,
+            signals=signals,
+            on_divergence=on_divergence,
+            meta=meta,
+            **batch_kwargs,
+        )
+    except WorkersLost as exc:  # a forked worker died: every plant, the lost ones NaN
+        if isinstance(exc.partial, BatchResult):
+            exc.partial = MonteCarloResult(
+                table=table, batch=exc.partial, uncertainty=uncertainty, seed=seed
+            )
+        raise
     return MonteCarloResult(table=table, batch=batch, uncertainty=uncertainty, seed=seed)
 
 
