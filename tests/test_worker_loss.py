@@ -198,3 +198,18 @@ def test_a_killed_forked_batch_worker_keeps_the_other_workers_rows(puma):
     for i in range(4):  # the kept rows: metrics of their own logs, as for Ctrl-C
         again = pf.compute_metrics(part.plant(i), band=part.band, transient=part.transient)
         np.testing.assert_allclose(part.metrics["iae"][i], again.iae, rtol=1e-12)
+
+
+def test_compare_on_an_executor_whose_workers_die_keeps_the_finished_runs():
+    import dataclasses
+
+    from puma_fuzzy.sim.scenarios import get_scenario
+
+    sc = dataclasses.replace(get_scenario("paper"), t_final=0.05, transient=0.02)
+    executor = _BreakingExecutor(breaks_at=2)  # the first run finishes, the others are lost
+    with pytest.raises(WorkersLost, match="2 of 3 tasks lost") as err:
+        pf.compare([sc], ["ctc", "fuzzy", "pd_g"], equal_peak=False, executor=executor)
+    part = err.value.partial
+    assert [r.controller for r in part.rows] == ["ctc"]
+    assert part.partial and part.missing == (("paper", "fuzzy"), ("paper", "pd_g"))
+    assert err.value.planned == 3
