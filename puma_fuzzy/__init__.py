@@ -35,7 +35,9 @@ from .errors import (
     MissingDependencyError,
     ModelError,
     PumaFuzzyError,
+    UnsupportedJointError,
     ViewerError,
+    WorkersLost,
 )
 from .fuzzy import FuzzySystem, FuzzyVariable, Rule, paper_fis, zhao_fis
 from .model.batch_dynamics import BatchDynamics, stack_models
@@ -98,6 +100,8 @@ __all__ = [
     "InputError",
     "MissingDependencyError",
     "ModelError",
+    "UnsupportedJointError",
+    "WorkersLost",
     "PumaFuzzyError",
     "ViewerError",
     "errors",

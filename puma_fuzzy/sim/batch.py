@@ -27,13 +27,13 @@ from .._validation import (
     whole_steps,
 )
 from ..contracts import Controller, check_rows
-from ..errors import ConfigurationError, DivergenceError, InputError
+from ..errors import ConfigurationError, DivergenceError, InputError, WorkersLost
 from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
 from .compiled_step import ENGINES
-from .core import Loop, run_loop
+from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
 from .pool import can_fork, run_forked, shared_empty
@@ -49,6 +49,12 @@ DEFAULT_MAX_LOG_BYTES = 1.0e9  # bytes: log budget before a run is refused (well
 _COST_PER_PLANT_STEP = 3e-6
 _COST_PER_STEP = 12e-6  # s, the same for one plant (Python call overhead dominates)
 _PROGRESS_SECONDS = 2.0  # show a progress bar when a run is expected to take longer
+#: Bytes per plant and joint a run holds besides its log and chunk buffers: the plant's
+#: Robot (its pin.Model; the pin.Data is made only when used), its share of the stacked
+#: Pinocchio models and workspaces (groups of 20 arms), the controller's and the metrics'
+#: per-row arrays. Measured: 63 kB per Puma plant between 1,000 and 3,000 plants (fuzzy CTC,
+#: peak RSS), of which 14.5 kB are chunk buffers (counted exactly): 16 kB per joint.
+WORK_BYTES_PER_PLANT_JOINT = 16_000
 
 
 def per_plant(name: str, value: Any, B: int, n: int, *, positive: bool = False) -> np.ndarray:
@@ -93,6 +99,59 @@ def initial_state(name: str, value: Any, B: int, n: int) -> np.ndarray:
     return arr.copy()
 
 
+def _lost_rows(
+    outcomes: list[Any], bounds: np.ndarray, logs: dict[str, np.ndarray], n: int
+) -> list[dict[str, Any]]:
+    """Outcomes with the rows of the dead workers as NaN (their logs too), nothing diverged."""
+    alive = [o for o in outcomes if o is not None]
+    steps = min(o["written"] for o in alive)
+    out = []
+    for w, o in enumerate(outcomes):
+        if o is not None:
+            out.append(o)
+            continue
+        rows = int(bounds[w + 1] - bounds[w])
+        for arr in logs.values():
+            arr[:, int(bounds[w]) : int(bounds[w + 1])] = np.nan
+        out.append(
+            {
+                "metrics": {k: np.full((rows, n), np.nan) for k in METRIC_NAMES},
+                "diverged": np.zeros(rows, bool),
+                "t_div": np.full(rows, np.inf),
+                "written": steps,
+                "interrupted": True,
+                "divergence": None,
+                "dynamics": alive[0]["dynamics"],
+            }
+        )
+    return out
+
+
+def work_bytes(B: int, n: int) -> int:
+    """Bytes a run of B plants of n joints holds besides its log and reference samples.
+
+    :data:`WORK_BYTES_PER_PLANT_JOINT` per plant and joint, plus the six chunk buffers
+    (``chunk_steps(B) + 1`` steps) and the metrics accumulator with its pending copy.
+    """
+    from .core import chunk_steps
+
+    buffers = 6 * (chunk_steps(B) + 1) * n * 8
+    metrics = 2 * 14 * n * 8
+    return int(B * (n * WORK_BYTES_PER_PLANT_JOINT + buffers + metrics))
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the kernel says are available (Linux MemAvailable), else None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
 def _check_memory(
     N: int,
     B: int,
@@ -107,7 +166,8 @@ def _check_memory(
     """Refuse, before anything is allocated, a run whose arrays would exceed ``budget`` bytes.
 
     Counted: the log (logged signals x samples x B x n), and the samples of the reference
-    and of the disturbances on the step (or RK4 half-step) grid.
+    and of the disturbances on the step (or RK4 half-step) grid, against ``budget``; with
+    every per-plant array (:func:`work_bytes`), against the memory available.
     """
     try:
         budget = float(budget)
@@ -120,6 +180,18 @@ def _check_memory(
     G = 2 * N + 1 if integrator == "rk4" else N + 1
     per_plant = disturbance is not None and isinstance(disturbance, Sequence)
     grid = G * 8 * (1 + n * (3 + (B if per_plant else 1)))
+    if log + grid <= budget:
+        work = work_bytes(B, n)
+        free = available_memory()
+        if free is not None and log + grid + work > free:
+            raise ConfigurationError(
+                f"this run of {N:,} steps x B={B} plants x n={n} joints needs about "
+                f"{(log + grid + work) / 1e9:.3g} GB ({log / 1e9:.3g} GB of log, "
+                f"{grid / 1e9:.3g} GB of samples, {work / B / 1e3:.0f} kB per plant of models, "
+                f"workspaces and chunk buffers), more than the {free / 1e9:.3g} GB of memory "
+                "available; run fewer plants at a time (monte_carlo(..., executor=..., "
+                "chunk_size=...) runs chunks one after another), or log less"
+            )
     if log + grid > budget:
         raise ConfigurationError(
             f"this run of {N:,} steps x B={B} plants x n={n} joints needs "
@@ -284,6 +356,9 @@ def simulate_batch(
         DivergenceError: a plant diverged (``on_divergence="raise"``); ``.result`` is the
             partial :class:`BatchResult`; the message names the plant.
         BatchInterrupted: Ctrl-C (``on_interrupt="raise"``).
+        WorkersLost: a forked worker died (SIGKILL, out of memory); the others stop at an
+            agreed step and ``.partial`` is the BatchResult up to it, the lost plants NaN
+            (``meta["lost_plants"]``).
 
     """
     # ---- plants, times, modes --------------------------------------------------------
@@ -379,6 +454,16 @@ def simulate_batch(
     # ---- states, reference, disturbances, noise -------------------------------------
     q = initial_state("q0", q0, B, n)
     v = initial_state("v0", v0, B, n)
+    for name, state in (("q0", q), ("v0", v)):
+        beyond = ~(np.abs(state) < lim)
+        if beyond.any():
+            b, j = (int(i) for i in np.argwhere(beyond)[0])
+            where = f"{name}[{b}, {j}]" if B > 1 else f"{name}[{j}]"
+            raise ConfigurationError(
+                f"{where} = {float(state[b, j])!r} is at or beyond divergence_limit={lim:g} "
+                f"({'rad' if name == 'q0' else 'rad/s'}): the run would start diverged; "
+                "give an initial state inside the limit, or raise divergence_limit"
+            )
     rk4 = integrator == "rk4"
     t_grid = np.arange(2 * N + 1) * (dt / 2) if rk4 else t
     Qd, Vd, Ad = sample_trajectory(trajectory, t_grid)
@@ -430,8 +515,11 @@ def simulate_batch(
     logs = {s: shared_empty((T_log, B, n), log_dtype, shared) for s in log_sig}
     progress_arr = shared_empty((workers,), np.int64, shared)
     progress_arr[:] = 0
-    stop = shared_empty((1,), np.int64, shared)
-    stop[:] = 0
+    # [flag, agreed stop step, the step each worker reached] (sim/pool.py)
+    stop = shared_empty((2 + workers if shared else 1,), np.int64, shared)
+    stop[:] = -1
+    stop[0] = 0
+    bounds = np.linspace(0, B, workers + 1).round().astype(int)
     loop = Loop(
         plant=plant_dyn,
         controller=bound,
@@ -456,6 +544,7 @@ def simulate_batch(
         transient=float(transient),
         sensor=None if sensor is None else sensor.state(v, hold * dt),
         engine=engine,
+        chunk=chunk_steps(int(np.diff(bounds).max())),  # one chunk length for every worker
     )
     joint_names = list(getattr(plants[0], "joint_names", [f"joint{j + 1}" for j in range(n)]))
     run_meta: dict[str, Any] = {
@@ -490,7 +579,6 @@ def simulate_batch(
         label = run_meta["controller"] if B == 1 else f"B={B}"
         bar = tqdm(total=N, desc=f"simulate {label}", unit="step", leave=False)
 
-    bounds = np.linspace(0, B, workers + 1).round().astype(int)
     t_start = _time.perf_counter()
     try:
         if workers == 1:
@@ -499,16 +587,20 @@ def simulate_batch(
                 if bar is not None:
                     bar.update(k - bar.n)
 
-            outcomes = [run_loop(loop, logs, tick, stop, catch_interrupt=True)]
-            interrupted = bool(outcomes[0]["interrupted"])
+            here = run_loop(loop, logs, tick, stop, catch_interrupt=True)
+            raw: list[dict[str, Any] | None] = [here]
+            interrupted = bool(here["interrupted"])
         else:
-            outcomes, interrupted = run_forked(loop, bounds, logs, progress_arr, stop, bar)
+            raw, interrupted = run_forked(loop, bounds, logs, progress_arr, stop, bar)
     finally:
         if bar is not None:
             bar.close()
     wall = _time.perf_counter() - t_start
 
     # ---- merge -------------------------------------------------------------------------
+    lost = [w for w, o in enumerate(raw) if o is None]  # forked workers that died
+    outcomes = _lost_rows(raw, bounds, logs, n) if lost else [o for o in raw if o is not None]
+    interrupted = interrupted or bool(lost)
     written = min(o["written"] for o in outcomes)
     metrics = {k: np.concatenate([o["metrics"][k] for o in outcomes]) for k in METRIC_NAMES}
     diverged = np.concatenate([o["diverged"] for o in outcomes])
@@ -557,6 +649,23 @@ def simulate_batch(
                 joint=j,
                 result=result,
             )
+    if lost:
+        plants_lost = [i for w in lost for i in range(int(bounds[w]), int(bounds[w + 1]))]
+        result.meta["lost_plants"] = plants_lost
+        error = WorkersLost(
+            {w: None for w in range(workers) if w not in lost},
+            workers,
+            lost,
+            message=(
+                f"batch worker{'s' if len(lost) > 1 else ''} {', '.join(map(str, lost))} of "
+                f"{workers} died (killed, or out of memory) at about t={result.t_end:.6g} s; "
+                f"the other workers stopped there: .partial holds the run up to that time, "
+                f"plants {plants_lost[0]}..{plants_lost[-1]} NaN (meta['lost_plants']); run "
+                "with fewer workers= or fewer plants per run if memory is short"
+            ),
+        )
+        error.partial = result
+        raise error
     if interrupted:
         if on_interrupt == "return":
             warnings.warn(

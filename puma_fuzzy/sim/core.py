@@ -76,6 +76,8 @@ class Loop:
         band, transient: metric settings (rad per joint, s).
         engine: "auto" (the compiled step where it applies, else the Python loop),
             "python" or "compiled" (refused where it does not apply).
+        chunk: steps per chunk (0: :func:`chunk_steps` of the rows); forked workers share
+            one, so their chunk boundaries, and the step where a stop ends them, agree.
 
     """
 
@@ -102,6 +104,7 @@ class Loop:
     transient: float
     sensor: Any = None
     engine: str = "auto"
+    chunk: int = 0
 
     @property
     def n_rows(self) -> int:
@@ -144,13 +147,13 @@ def run_loop(
     one = B == 1
     disturbed = bool(D.any())  # no disturbance: skip the addition (tau + 0 is tau)
     log_idx = loop.log_idx
-    C = chunk_steps(B)
+    C = loop.chunk or chunk_steps(B)
     buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
     bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
     diverged = np.zeros(B, bool)
     t_div = np.full(B, np.inf)
-    st = {"written": 0, "flushed": -1, "chunk_start": 0}
+    st = {"written": 0, "chunk_start": 0}
     divergence = None
     interrupted = False
     any_diverged = False
@@ -169,24 +172,23 @@ def run_loop(
     command = ctrl.law()
 
     def flush(k_last: int) -> None:
+        """Count steps chunk_start..k_last once: log copy and metrics commit as one transaction.
+
+        The metrics of the chunk are computed aside (``acc.prepare``), the log rows copied
+        (idempotent: a repeat writes the same values), then ``acc.commit`` applies the chunk
+        and its mark in one dict update. An interrupt anywhere before the commit leaves the
+        chunk uncounted, and the final flush counts it; after it, the chunk is done.
+        """
         s0 = st["chunk_start"]
         rows = k_last - s0 + 1
-        if k_last <= st["flushed"] or rows < 1:
+        if k_last <= acc.mark or rows < 1:
             return
-        first = st["flushed"] < 0
+        first = acc.mark < 0
         E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - bq[:rows]
-        acc.update(t[s0 : k_last + 1], E, btau[:rows], first)
-        if logs:  # log_idx is an arithmetic progression: the rows to copy are one slice
-            lo_ = s0 if first else s0 + 1
-            d0 = int(np.searchsorted(log_idx, lo_, "left"))
-            d1 = int(np.searchsorted(log_idx, k_last, "right"))
-            if d1 > d0:
-                a0 = int(log_idx[d0]) - s0
-                a1 = int(log_idx[d1 - 1]) - s0 + 1
-                step = int(log_idx[d0 + 1] - log_idx[d0]) if d1 - d0 > 1 else 1
-                for name, arr in logs.items():
-                    arr[d0:d1] = buf[name][a0:a1:step]
-        st["flushed"] = k_last
+        pending = acc.prepare(t[s0 : k_last + 1], E, btau[:rows], first, mark=k_last)
+        if logs:
+            _copy_logs(logs, buf, log_idx, s0 if first else s0 + 1, s0, k_last)
+        acc.commit(pending)
         tick(k_last)
 
     def diverge(qn: np.ndarray, vn: np.ndarray, k: int) -> bool:
@@ -268,7 +270,7 @@ def run_loop(
                     arr[0] = arr[row]
                 st["chunk_start"] = k
                 row = 0
-                if k < N and stop[0]:
+                if k < N and stop[0] and _stop_here(stop, k):
                     interrupted = True
                     break
             if k == N:
@@ -338,6 +340,35 @@ def run_loop(
     }
 
 
+def _stop_here(stop: Any, k: int) -> bool:
+    """Tell whether a run asked to stop ends at chunk boundary k.
+
+    A plain flag array stops at once; a forked worker's flag (``sim/pool.py``) has ``agree(k)``,
+    which returns True only at the step all workers agreed on, so every row of a partial
+    result ends at the same step.
+    """
+    agree = getattr(stop, "agree", None)
+    return True if agree is None else bool(agree(k))
+
+
+def _copy_logs(
+    logs: dict[str, np.ndarray], buf: dict[str, np.ndarray], log_idx: np.ndarray, lo: int,
+    s0: int, k_last: int,
+) -> None:  # fmt: skip
+    """Copy the logged steps lo..k_last of the chunk buffer (row 0 = step s0) into the logs.
+
+    ``log_idx`` is an arithmetic progression: the rows to copy are one slice.
+    """
+    d0 = int(np.searchsorted(log_idx, lo, "left"))
+    d1 = int(np.searchsorted(log_idx, k_last, "right"))
+    if d1 > d0:
+        a0 = int(log_idx[d0]) - s0
+        a1 = int(log_idx[d1 - 1]) - s0 + 1
+        step = int(log_idx[d0 + 1] - log_idx[d0]) if d1 - d0 > 1 else 1
+        for name, arr in logs.items():
+            arr[d0:d1] = buf[name][a0:a1:step]
+
+
 def _run_compiled(
     loop: Loop,
     plan: cs.CompiledPlan,
@@ -356,7 +387,7 @@ def _run_compiled(
     flag are the Python loop's; the steps in between are one kernel call.
     """
     B, n = q.shape
-    N, C, hold = loop.N, chunk_steps(B), loop.hold
+    N, C, hold = loop.N, loop.chunk or chunk_steps(B), loop.hold
     D = loop.D if loop.D.ndim == 3 else loop.D[:, None, :]
     disturbed = bool(D.any())
     noise = loop.noise
@@ -389,7 +420,7 @@ def _run_compiled(
             state[1] = 0
             if k == N:
                 return False
-            if stop[0]:
+            if stop[0] and _stop_here(stop, k):
                 return True
         elif code == cs.NEED_NOISE:
             st["written"] = k

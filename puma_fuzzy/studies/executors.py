@@ -17,9 +17,9 @@ from typing import Any
 
 from .._progress import progress_bar
 from .._validation import whole_number
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, WorkersLost
 
-__all__ = ["TasksInterrupted", "chunk_bounds", "run_tasks"]
+__all__ = ["TasksInterrupted", "WorkersLost", "chunk_bounds", "run_tasks"]
 
 _AUTO_PROGRESS_TASKS = 2
 """``progress=None`` draws a bar (in an interactive session) from this many tasks on."""
@@ -43,6 +43,24 @@ class TasksInterrupted(KeyboardInterrupt):
         )
         self.done = done
         self.n_tasks = n_tasks
+
+
+def _worker_lost(exc: BaseException) -> bool:
+    """Tell whether ``exc`` says the worker running a task died (not that the task failed)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    if isinstance(exc, BrokenProcessPool):
+        return True
+    kind = type(exc)
+    module = kind.__module__.split(".")[0]
+    if module in ("loky", "joblib") and kind.__name__ == "TerminatedWorkerError":
+        return True
+    # dask: KilledWorker (the task's workers died allowed-failures times), a lost future
+    return module in ("distributed", "dask") and kind.__name__ in (
+        "KilledWorker",
+        "FutureCancelledError",
+        "CancelledError",
+    )
 
 
 def chunk_bounds(n_items: int, chunk_size: int | None) -> list[tuple[int, int]]:
@@ -95,6 +113,8 @@ def run_tasks(
         ConfigurationError: ``executor`` has no ``submit`` method, or a task is not a tuple.
         TasksInterrupted: Ctrl-C while waiting; the pending futures are cancelled and the
             finished results are in ``.done``.
+        WorkersLost: workers died (a killed process, a dask ``KilledWorker``) and tasks
+            were lost after one resubmission each; the finished results are in ``.done``.
         Exception: the first failing task's own exception, with a note naming the task
             index (Python 3.11+); the pending futures are cancelled.
 
@@ -154,27 +174,65 @@ def _run_on(
     bar: Any,
     desc: str,
 ) -> None:
-    """Submit every task to ``executor`` and collect the results as they complete."""
+    """Submit every task to ``executor`` and collect the results as they complete.
+
+    A task whose worker died is resubmitted once; if that is refused or dies too, the run
+    goes on with the others and ends with :class:`WorkersLost` carrying the finished ones.
+    """
     futures: list[Any] = []
+    retried: set[int] = set()
+    lost: list[int] = []
+    cause = ""
     try:
         for args in tasks:
             futures.append(executor.submit(fn, *args))
-        index = {id(f): i for i, f in enumerate(futures)}
-        for fut in _as_completed(futures):
-            i = index[id(fut)]
-            try:
-                done[i] = fut.result()
-            except KeyboardInterrupt:
-                raise
-            except Exception as exc:
-                _cancel(futures)
-                _note(exc, i, len(tasks), desc)
-                raise
-            if bar is not None:
-                bar.update(1)
+        wave = list(enumerate(futures))
+        while wave:
+            index = {id(f): i for i, f in wave}
+            again: list[tuple[int, Any]] = []
+            for fut in _as_completed([f for _, f in wave]):
+                i = index[id(fut)]
+                try:
+                    done[i] = fut.result()
+                except KeyboardInterrupt:
+                    raise
+                except Exception as exc:
+                    if not _worker_lost(exc):
+                        _cancel(futures)
+                        _note(exc, i, len(tasks), desc)
+                        raise
+                    cause = cause or f"{type(exc).__name__}: {exc}"
+                    retry = _resubmit(executor, fut, fn, tasks[i]) if i not in retried else None
+                    retried.add(i)
+                    if retry is None:
+                        lost.append(i)
+                    else:
+                        futures.append(retry)
+                        again.append((i, retry))
+                    continue
+                if bar is not None:
+                    bar.update(1)
+            wave = again
     except KeyboardInterrupt as exc:
         _cancel(futures)
         raise TasksInterrupted(done, len(tasks)) from exc
+    if lost:
+        raise WorkersLost(done, len(tasks), sorted(lost), cause)
+
+
+def _resubmit(executor: Any, fut: Any, fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    """Submit a lost task again; None when the executor refuses (a broken process pool).
+
+    A dask future is retried in place (``Future.retry``): submitting the same pure task again
+    would only return the erred one under the same key.
+    """
+    try:
+        if type(fut).__module__.split(".")[0] == "distributed" and hasattr(fut, "retry"):
+            fut.retry()
+            return fut
+        return executor.submit(fn, *args)
+    except Exception:  # noqa: BLE001 - BrokenProcessPool, RuntimeError after shutdown, ...
+        return None
 
 
 def _as_completed(futures: list[Any]) -> Iterator[Any]:

@@ -28,7 +28,6 @@ for tests and a first look).
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,10 +35,12 @@ from typing import Any
 
 import numpy as np
 
+from .._json import dumps as strict_json
 from .._validation import positive_number, positive_time, whole_number
 from ..errors import ConfigurationError
 from .conditions import Conditions
 from .cost import Cost
+from .executors import WorkersLost
 from .families import FixedGains, FuzzyFamily, Param, RampFamily
 from .tune import evaluate, tune
 
@@ -304,8 +305,9 @@ def run_study(
     Returns the JSON-ready report: settings; per condition set the classical CTC's held-out
     evaluation, per family every tuning run (every trial), the Pareto fronts, the held-out
     evaluations of the winners per sampler, paired comparisons against the fixed gains;
-    the verdicts. ``log(msg)`` receives one line per tuning run. Ctrl-C writes the finished
-    condition sets to ``study.partial.json`` in ``out`` and re-raises.
+    the verdicts. ``log(msg)`` receives one line per tuning run. Ctrl-C (or workers of an
+    executor lost: ``WorkersLost``) writes the finished condition sets to
+    ``study.partial.json`` in ``out`` and re-raises.
     """
     from ..model.puma import load_puma
 
@@ -327,12 +329,12 @@ def run_study(
             report["sets"][set_name] = entry
             for fam, by_sampler in entry["paired_vs_fixed"].items():
                 report["verdicts"].append(f"[{set_name}] " + _verdict(fam, by_sampler))
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, WorkersLost):  # Ctrl-C or dead workers
         if out_dir is not None:  # the finished condition sets are kept
             from .._files import atomic_write_text
 
             report["interrupted"] = True
-            text = json.dumps(report, indent=1, default=_json)
+            text = strict_json(report, indent=1, default=_json)
             atomic_write_text(out_dir / "study.partial.json", text)
         raise
     report["seconds"] = time.perf_counter() - t_start
@@ -340,7 +342,7 @@ def run_study(
     if out_dir is not None:
         from .._files import atomic_write_text
 
-        atomic_write_text(out_dir / "study.json", json.dumps(report, indent=1, default=_json))
+        atomic_write_text(out_dir / "study.json", strict_json(report, indent=1, default=_json))
         from ..viz.study_plots import write_study_figures
 
         report["figures"] = [str(p) for p in write_study_figures(report, out_dir)]
