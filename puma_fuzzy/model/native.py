@@ -86,9 +86,9 @@ DEFINES = (
     "BOOST_FUSION_INVOKE_MAX_ARITY=12",
     "NDEBUG",
 )
-GENERATOR_FLAGS = ("-O1", "-std=c++17")  # it runs once per structure: compile it fast
+GENERATOR_FLAGS = ("-O0", "-std=c++17")  # it runs once per structure (0.1 s): compile it fast
 LIBRARY_FLAGS = ("-O3", "-shared", "-fPIC")  # no -ffast-math: the operations stay Pinocchio's
-GENERATOR_SECONDS = 40  # announced build time of the generator on 2 cores (measured 33-46 s)
+GENERATOR_SECONDS = 40  # announced build time on 2 idle cores (measured 33 s; 70 s under load)
 
 
 class NativeFallbackWarning(RuntimeWarning):
