@@ -165,20 +165,47 @@ def test_import_puma_fuzzy_does_not_import_ipywidgets():
 
 
 def test_redrawing_only_what_changed_gives_the_full_figure(explorer):
-    """Lines blitted over a background whose rescaled axes were redrawn alone = a full draw."""
+    """Lines over the saved background = a full draw, pixel for pixel, on every path.
+
+    Paths: lines only; a rescale whose panels are drawn alone into their cells; a rescale
+    whose panels come back from the ones rendered before for the same ranges.
+    """
     import io
 
     from PIL import Image
 
+    def pixels(png):
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
     explorer.set(scenario="paper")
-    for name, value in (("Kv_max", 140.0), ("mass_scale", 1.8), ("Kp_max", 2900.0)):
-        explorer.set(**{name: value})  # ranges of some panels change
-    assert explorer.axes_redraws > 0
-    shown = np.asarray(Image.open(io.BytesIO(explorer.image.value)).convert("RGB"), dtype=int)
-    full = explorer._render(True)
-    fresh = np.asarray(Image.open(io.BytesIO(full)).convert("RGB"), dtype=int)
-    assert shown.shape == fresh.shape
-    differ = (np.abs(shown - fresh).max(axis=-1) > 40).mean()
-    assert differ < 0.002, f"{differ:.2%} of the pixels differ from a full draw"
+    explorer.reset()
+    kinds = []
+    # A, B (large errors: the error panels rescale), back to A, B, A: the last two rescales
+    # find their panels rendered before.
+    A = {"Kv": 35.0, "payload": 0.0}
+    B = {"Kv": 5.0, "payload": 5.0}
+    for values in (B, A, B, A, {"G1": 0.12}, {"peak": 0.45}):
+        drawn, rescaled = explorer.panels_drawn, explorer.axes_redraws
+        explorer.set(**values)
+        assert not explorer.timings["full_draw"]
+        drawn, rescaled = explorer.panels_drawn - drawn, explorer.axes_redraws - rescaled
+        kinds.append("lines" if not rescaled else "drawn" if drawn else "pasted")
+        shown = pixels(explorer.image.value)
+        fresh = pixels(explorer._render(True))  # the whole figure drawn again
+        assert shown.shape == fresh.shape
+        differ = np.argwhere((shown != fresh).any(axis=-1))
+        assert differ.size == 0, f"{values}: {len(differ)} pixels differ, e.g. {differ[:3]}"
+        for ax in explorer.axes.flat:  # every line inside its panel's range
+            lo, hi = ax.get_ylim()
+            ys = np.concatenate([ln.get_ydata() for ln in ax.lines if ln.get_animated()])
+            assert lo < np.nanmin(ys) and np.nanmax(ys) < hi, ax.get_ylabel()
+    assert {"lines", "drawn", "pasted"} <= set(kinds), kinds
+    assert kinds[2:4] == ["pasted", "pasted"], kinds
     legend = [t.get_text() for t in explorer.figure.legends[0].get_texts()]
     assert legend == ["desired $q_d$", "CTC", "Fuzzy CTC", "settling band ±0.1 deg (error panels)"]
+    for ax in explorer.axes.flat:  # units on every axes
+        assert ax.get_ylabel().endswith(("(deg)", "(1/s$^2$)", "(1/s)"))
+    assert explorer.axes[-1, 0].get_xlabel() == "t (s)"
+    assert explorer.axes[2, 0].get_yscale() == "log"  # the gains: the sliders' whole range
+    assert explorer.axes[2, 0].get_ylim()[0] < PARAMETERS["Kp"].low
+    assert explorer.axes[2, 0].get_ylim()[1] > PARAMETERS["Kp"].high

@@ -81,6 +81,63 @@ PARAMETERS: dict[str, Parameter] = {
 _CONTROLLERS = ("CTC", "Fuzzy CTC")
 _COLOURS = ("C0", "C1")
 _MAX_POINTS = 600  # samples drawn per line (the metrics use every sample)
+_YLABEL_PT = 36.0  # y labels this far left of their axes (room for tick labels like "−0.05")
+_XLABEL_PT = 16.0  # the x label this far below its axes
+_CACHED_PANELS = 96  # rendered panels kept (about 0.2 MB each), the least recently used go
+
+
+def _tick_text(value: float, _pos: Any = None) -> str:
+    """Return a short tick label: 3 significant digits, "1.5e3" rather than "1.5e+03"."""
+    if value == 0:
+        return "0"
+    text = f"{value:.0f}" if 1e3 <= abs(value) < 1e5 and float(value).is_integer() else ""
+    text = text or f"{value:.3g}"
+    if "e" in text:
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}e{int(exponent)}"
+    return text.replace("-", "\N{MINUS SIGN}")
+
+
+def _gain_range(name: str) -> tuple[float, float]:
+    """Return the Kp or Kv panels' fixed y range: the sliders' bounds with a margin (log)."""
+    p = PARAMETERS[name]
+    return p.low / 1.25, p.high * 1.25
+
+
+def _log_ticks(lo: float, hi: float) -> list[float]:
+    """1, 2, 5 times powers of ten within [lo, hi]."""
+    ticks = []
+    for e in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1):
+        ticks += [f * 10.0**e for f in (1, 2, 5) if lo <= f * 10.0**e <= hi]
+    return ticks
+
+
+def _nice_step(x: float) -> float:
+    """Return the smallest of 1, 2, 5 times a power of ten that is >= x > 0."""
+    e = math.floor(math.log10(x))
+    for f in (1.0, 2.0, 5.0, 10.0):
+        if f * 10.0**e >= x * (1 - 1e-9):
+            return f * 10.0**e
+    return 10.0 ** (e + 1)  # pragma: no cover
+
+
+def _linear_limits(lo: float, hi: float, old: Any) -> tuple[int, int, float] | None:
+    """Limits for data in [lo, hi]: ``(k_lo, k_hi, step)``, the range k_lo step .. k_hi step.
+
+    None: keep ``old``, which holds the data with a margin of 2 % of their span and which they
+    fill to at least a quarter. New limits are multiples of a 1-2-5 tick step with 15 % of
+    headroom on each side, so that most changes keep them, and few distinct ranges (rendered
+    once each, see ``GainExplorer._render``) come back.
+    """
+    span = max(hi - lo, 0.02 * max(abs(lo), abs(hi), 1.0))  # 0.02 deg: a fifth of the band
+    if old is not None:
+        o_lo, o_hi = old[0] * old[2], old[1] * old[2]
+        margin = 0.02 * span
+        if o_lo <= lo - margin and hi + margin <= o_hi and span >= 0.25 * (o_hi - o_lo):
+            return None
+    pad = 0.15 * span
+    step = _nice_step((span + 2 * pad) / 4)
+    return math.floor((lo - pad) / step), math.ceil((hi + pad) / step), step
 
 
 def _ipywidgets() -> Any:
@@ -328,15 +385,18 @@ class GainExplorer:
 
     def _make_figure(self) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.colors import to_rgba
         from matplotlib.figure import Figure
-        from matplotlib.ticker import MaxNLocator
+        from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullLocator
+        from matplotlib.transforms import offset_copy
 
         n = self.robot.nv
         fig = Figure(figsize=(3.6 * n, 8.4), dpi=80)
         self._canvas = FigureCanvasAgg(fig)
         axes = fig.subplots(4, n, sharex=True, squeeze=False)
-        fig.subplots_adjust(left=0.07, right=0.99, top=0.9, bottom=0.06, hspace=0.25, wspace=0.3)
+        fig.subplots_adjust(left=0.07, right=0.98, top=0.9, bottom=0.06, hspace=0.25, wspace=0.3)
         self.axes = axes
+        label_at = lambda ax, x, y: offset_copy(ax.transAxes, fig, x, y, units="points")  # noqa: E731
         self.lines: dict[tuple[str, str, int], Any] = {}
         names = self.robot.joint_names
         for j in range(n):
@@ -356,7 +416,21 @@ class GainExplorer:
             a_e.axhline(0.0, color="0.6", lw=0.6)
             for ax in axes[:, j]:
                 ax.grid(alpha=0.3)
-                ax.yaxis.set_major_locator(MaxNLocator(4))  # fewer labels: a faster full draw
+                # Labels at fixed places (matplotlib would measure every tick label of the
+                # 12 shared axes to place them at each draw of one axes).
+                ax.yaxis.set_label_coords(0.0, 0.5, transform=label_at(ax, -_YLABEL_PT, 0.0))
+                ax.xaxis.set_label_coords(0.5, 0.0, transform=label_at(ax, 0.0, -_XLABEL_PT))
+            for ax in (a_q, a_e):  # ticks: set with the range (_fit_limits)
+                ax.yaxis.set_major_formatter(FuncFormatter(_tick_text))
+            # The gains stay within their sliders' bounds: fixed log ranges over those bounds,
+            # so these panels never rescale, and Kp = 50 is as readable as Kp = 3000.
+            for ax, name in ((a_kp, "Kp"), (a_kv, "Kv")):
+                lo, hi = _gain_range(name)
+                ax.set_yscale("log")
+                ax.set_ylim(lo, hi)
+                ax.yaxis.set_major_locator(FixedLocator(_log_ticks(lo, hi)))
+                ax.yaxis.set_major_formatter(FuncFormatter(_tick_text))
+                ax.yaxis.set_minor_locator(NullLocator())
             a_kv.xaxis.set_major_locator(MaxNLocator(5))
         self._band = [
             axes[1, j].axhspan(-0.1, 0.1, color="gold", alpha=0.25, lw=0) for j in range(n)
@@ -378,20 +452,25 @@ class GainExplorer:
         # the parameters are HTML above the image (drawing text costs about 20 ms here).
         for artist in self.lines.values():
             artist.set_animated(True)
-        self._background: Any = None
-        self._limits: dict[tuple[int, int], tuple[float, float]] = {}
+        self._background: Any = None  # the figure without the lines (RGBA array)
+        self._cells: dict[Any, Any] = {}  # axes -> (rows, columns) of the figure it alone draws in
+        self._panels: dict[Any, Any] = {}  # (row, column, ranges, band) -> the cell's pixels
+        self._index = {ax: rc for rc, ax in np.ndenumerate(axes)}
+        self._face = to_rgba(fig.get_facecolor())
+        self._limits: dict[tuple[int, int], Any] = {}
         self._xlim: float | None = None
         self._band_deg: Any = None
         self.figure = fig
         self.full_draws = 0
         self.axes_redraws = 0
-        self._boxes: dict[Any, Any] = {}
+        self.panels_drawn = 0
 
     def _fit_limits(self) -> list[Any]:
         """Choose y ranges that hold every line; return the axes whose range changed.
 
-        A range is kept while the data fit in it and fill at least a fifth of it, so most
-        changes only redraw the lines.
+        Position and error panels: see :func:`_linear_limits` (kept while the data fit and
+        fill a quarter of the range). Gain panels: the sliders' bounds (log), widened only if
+        a gain ever left them.
         """
         changed = []
         for (r, c), ax in np.ndenumerate(self.axes):
@@ -400,50 +479,139 @@ class GainExplorer:
             finite = finite[np.isfinite(finite)]
             lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (-1.0, 1.0)
             old = self._limits.get((r, c))
-            if old is not None and old[0] <= lo and hi <= old[1]:
-                if hi - lo >= 0.2 * (old[1] - old[0]):
+            new: Any
+            if r >= 2:  # Kp, Kv: positive, within the sliders' bounds
+                g_lo, g_hi = _gain_range("Kp" if r == 2 else "Kv")
+                new = (min(g_lo, lo / 1.25) if lo > 0 else g_lo, max(g_hi, hi * 1.25))
+                if new == old:
                     continue
-            span = max(hi - lo, 1e-3 * max(abs(lo), abs(hi), 1.0))
-            pad = 0.1 if old is None else 0.3  # room to grow after a change: fewer redraws
-            new = (lo - pad * span, hi + pad * span)
-            ax.set_ylim(*new)
+                ax.set_ylim(*new)
+            else:
+                new = _linear_limits(lo, hi, old)
+                if new is None:
+                    continue
+                k_lo, k_hi, step = new
+                ax.set_ylim(k_lo * step, k_hi * step)
+                ax.set_yticks(np.arange(k_lo, k_hi + 1) * step)
             self._limits[(r, c)] = new
             changed.append(ax)
         return changed
+
+    def _find_cells(self, renderer: Any) -> dict[Any, Any]:
+        """Split the figure under the legend into one cell per axes where they do not overlap.
+
+        A cell holds its axes' frame, grid, ticks, tick labels, labels and title and nothing
+        of another artist, so an axes whose range changed is redrawn into its cell alone.
+        Boundaries (pixels): between rows, half-way across the gap (the top row ends under
+        the legend); within a row, right of everything the left axes draws. An axes left
+        without a cell (in this layout, the bottom row: its last time label reaches the next
+        column's label) is redrawn with the whole figure, which the fixed gain ranges make
+        never happen.
+        """
+        from matplotlib.transforms import Bbox
+
+        fig = self.figure
+        W, H = (int(round(v)) for v in fig.bbox.size)
+        nr, nc = self.axes.shape
+
+        def extent(ax: Any) -> Any:
+            parts = [ax.bbox, ax.yaxis.label.get_window_extent(renderer)]
+            parts += [t.get_window_extent(renderer) for t in ax.get_xticklabels() if t.get_text()]
+            parts += [t.get_window_extent(renderer) for t in ax.get_yticklabels() if t.get_text()]
+            if ax.xaxis.label.get_text():
+                parts.append(ax.xaxis.label.get_window_extent(renderer))
+            if ax.title.get_text():
+                parts.append(ax.title.get_window_extent(renderer))
+            return Bbox.union(parts)
+
+        boxes = [[extent(self.axes[r, c]) for c in range(nc)] for r in range(nr)]
+        legend = fig.legends[0].get_window_extent(renderer) if fig.legends else None
+        ys = [H if legend is None else math.floor(legend.y0) - 1]  # display y, top row first
+        for r in range(1, nr):
+            ys.append(int(round(0.5 * (self.axes[r - 1, 0].bbox.y0 + self.axes[r, 0].bbox.y1))))
+        ys.append(0)
+        cells = {}
+        for r in range(nr):
+            top = max(b.y1 for b in boxes[r])
+            bottom = min(b.y0 for b in boxes[r])
+            if not (top + 1 < ys[r] and (r == nr - 1 or ys[r + 1] < bottom - 1)):
+                continue
+            xs = [0]
+            for c in range(1, nc):
+                x = math.floor(boxes[r][c - 1].x1) + 2
+                xs.append(x if x < math.floor(boxes[r][c].x0) - 1 else -1)
+            xs.append(W)
+            if min(xs) < 0:
+                continue
+            for c in range(nc):
+                cells[self.axes[r, c]] = (slice(H - ys[r], H - ys[r + 1]), slice(xs[c], xs[c + 1]))
+        return cells
+
+    def _panel_fits(self, ax: Any, renderer: Any) -> bool:
+        """Whether the tick labels ``ax`` just drew lie inside its cell."""
+        rows, cols = self._cells[ax]
+        H = int(round(self.figure.bbox.height))
+        for t in ax.get_yticklabels():
+            if not t.get_visible() or not t.get_text():
+                continue
+            b = t.get_window_extent(renderer)
+            if b.x0 < cols.start + 1 or b.y1 > H - rows.start - 1 or b.y0 < H - rows.stop + 1:
+                return False
+        return True
 
     def _render(self, full: bool, rescaled: Any = ()) -> bytes:
         """Draw and encode the PNG: the lines over the saved background.
 
         ``full``: draw the whole figure first (first draw, a new time window or band);
-        ``rescaled``: axes whose range changed, redrawn (frame, ticks, labels) into the
-        background after clearing where they and their old labels were.
+        ``rescaled``: axes whose range changed. Each axes owns a cell of the figure
+        (:meth:`_find_cells`); a rescaled axes' cell is pasted from the panels rendered
+        before for that range, else drawn alone (fill, ``ax.draw``) and kept. The result
+        equals a full draw pixel for pixel (tests/test_explorer.py).
         """
-        from matplotlib.patches import Rectangle
-        from matplotlib.transforms import Bbox, IdentityTransform
         from PIL import Image
 
         canvas = self._canvas
         renderer = canvas.get_renderer()
+
+        def key(ax: Any) -> Any:  # what a cell's pixels depend on
+            r, c = self._index[ax]
+            band = None if self._band_deg is None else float(self._band_deg[c])
+            return r, c, self._limits.get((r, c)), self._xlim, band
+
+        if any(ax not in self._cells for ax in rescaled):
+            full = True  # an axes without a cell of its own: draw everything
+        if not (full or self._background is None) and rescaled:
+            buffer = np.asarray(canvas.buffer_rgba())
+            face = np.round(np.asarray(self._face) * 255).astype(np.uint8)
+            for ax in rescaled:
+                panel = self._panels.pop(key(ax), None)
+                if panel is None:
+                    rows, cols = self._cells[ax]
+                    buffer[rows, cols] = face
+                    ax.draw(renderer)  # skips the animated lines
+                    if not self._panel_fits(ax, renderer):
+                        full = True  # a tick label left its cell: draw everything
+                        break
+                    panel = buffer[rows, cols].copy()
+                    self.panels_drawn += 1
+                self._panels[key(ax)] = panel  # the most recently used last
+                self._background[self._cells[ax]] = panel
+            else:
+                buffer[...] = self._background
+            self.axes_redraws += len(rescaled)
+            while len(self._panels) > _CACHED_PANELS:
+                self._panels.pop(next(iter(self._panels)))
         if full or self._background is None:
             canvas.draw()  # everything except the animated lines
-            self._boxes = {ax: ax.get_tightbbox(renderer) for ax in self.axes.flat}
+            self._cells = self._find_cells(renderer)
+            buffer = np.asarray(canvas.buffer_rgba())
+            self._background = buffer.copy()
+            for ax, cell in self._cells.items():
+                if self._panel_fits(ax, renderer):
+                    self._panels[key(ax)] = buffer[cell].copy()
             self.full_draws += 1
-        else:
-            canvas.restore_region(self._background)
-            for ax in rescaled:
-                box = Bbox.union([self._boxes[ax], ax.get_tightbbox(renderer)]).padded(2)
-                blank = Rectangle(
-                    (box.x0, box.y0), box.width, box.height, transform=IdentityTransform(),
-                    facecolor=self.figure.get_facecolor(), edgecolor="none",
-                )  # fmt: skip
-                blank.set_figure(self.figure)
-                blank.draw(renderer)
-                ax.draw(renderer)  # skips the animated lines
-                self._boxes[ax] = ax.get_tightbbox(renderer)
-            if rescaled:
-                self.axes_redraws += len(rescaled)
-        if full or rescaled or self._background is None:
-            self._background = canvas.copy_from_bbox(self.figure.bbox)
+        elif not rescaled:
+            np.asarray(canvas.buffer_rgba())[...] = self._background
         for ax in self.axes.flat:
             for line in ax.lines:
                 if line.get_animated():
