@@ -4,15 +4,19 @@
 
 A change re-runs the classical CTC and the fuzzy CTC (2 s at 1 ms, the compiled step),
 computes their metrics, updates the lines of the 12 panels and encodes the PNG the widget
-shows. Most changes redraw only the lines over a saved background; a change that moves an
-axis range redraws that axes (frame, ticks, labels) too; a new time window (the disturbance
+shows. Most changes redraw only the lines over a saved background; a change that moves the
+range of a position or error panel redraws that panel alone in its cell of the figure, or
+pastes it from an earlier rendering of the same range; a new time window (the disturbance
 scenario) redraws the whole figure. Two sequences, seeded:
 
 - drag: one slider at a time in small steps (what a person does), every slider in turn;
 - jump: every change a random slider to a random value in its range.
 
-Prints the median and 90th percentile per sequence and per kind of redraw, and
-the split into runs / metrics / figure. The issue's target: within 100 ms on 2 cores.
+Prints the machine's load (os.getloadavg(), before and after: the 2 cores are shared), then
+per sequence and over both the median and the 90th percentile of the redraw time of the
+changes that redrew only lines and of those that rescaled panels (how many of those drew a
+panel, how many pasted all), and the split into runs / metrics / figure. The issue's target:
+within 100 ms on 2 cores.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import statistics
 import time
 
@@ -55,6 +60,7 @@ def main() -> int:
     ap.add_argument("--changes", type=int, default=40, help="changes per sequence")
     ap.add_argument("--json", help="write the figures to this file")
     args = ap.parse_args()
+    load_before = os.getloadavg()
     t0 = time.perf_counter()
     ex = pf.viz.explore()
     print(f"explorer built in {time.perf_counter() - t0:.2f} s (numba compiles once per machine)")
@@ -79,26 +85,42 @@ def main() -> int:
             v = float(rng.uniform(p.low, p.high))
         ex.sliders[name].value = v
         records["jump"].append((ex.last_redraw, dict(ex.timings)))
-    out = {}
+    records["both"] = records["drag"] + records["jump"]
+    load_after = os.getloadavg()
+    print(
+        f"load average (1, 5, 15 min): before {', '.join(f'{x:.2f}' for x in load_before)}; "
+        f"after {', '.join(f'{x:.2f}' for x in load_after)} ({os.cpu_count()} cores)"
+    )
+    out: dict = {"loadavg_before": load_before, "loadavg_after": load_after}
     for seq, rec in records.items():
-        total = [t for t, _ in rec]
-        lines = [t for t, tm in rec if not tm["full_draw"] and not tm["axes_redrawn"]]
-        axes = [t for t, tm in rec if not tm["full_draw"] and tm["axes_redrawn"]]
-        full = [t for t, tm in rec if tm["full_draw"]]
+        kinds = {
+            "lines_only": [t for t, tm in rec if not tm["full_draw"] and not tm["axes_redrawn"]],
+            "rescaled": [t for t, tm in rec if not tm["full_draw"] and tm["axes_redrawn"]],
+            "rescaled_drawn": [
+                t for t, tm in rec if not tm["full_draw"] and tm["panels_drawn"]
+            ],
+            "rescaled_pasted": [
+                t for t, tm in rec
+                if not tm["full_draw"] and tm["axes_redrawn"] and not tm["panels_drawn"]
+            ],
+            "full": [t for t, tm in rec if tm["full_draw"]],
+        }  # fmt: skip
         split = {
             k: 1e3 * statistics.median(tm[k] for _, tm in rec)
             for k in ("runs", "metrics", "figure")
         }
-        out[seq] = {"all": _stats(total), "lines_only": _stats(lines), "axes": _stats(axes),
-                    "full": _stats(full), "median_split_ms": split}  # fmt: skip
-        s = out[seq]
+        s = {"all": _stats([t for t, _ in rec])} | {k: _stats(v) for k, v in kinds.items()}
+        out[seq] = s | {"median_split_ms": split}
+
+        def show(k: str, s: dict = s) -> str:
+            return f"{s[k]['n']}: median {s[k]['median_ms']:.0f} ms, p90 {s[k]['p90_ms']:.0f} ms"
+
         print(
-            f"{seq:>5}: {s['all']['n']} changes, median {s['all']['median_ms']:.0f} ms, "
-            f"p90 {s['all']['p90_ms']:.0f} ms | lines only {s['lines_only']['n']}: median "
-            f"{s['lines_only']['median_ms']:.0f} ms | some axes rescaled {s['axes']['n']}: "
-            f"median {s['axes']['median_ms']:.0f} ms | whole figure {s['full']['n']}: median "
-            f"{s['full']['median_ms']:.0f} ms | split (median): runs {split['runs']:.0f}, "
-            f"metrics {split['metrics']:.0f}, figure {split['figure']:.0f} ms"
+            f"{seq:>5}: all {show('all')} | lines only {show('lines_only')} | rescaled "
+            f"{show('rescaled')} (a panel drawn {s['rescaled_drawn']['n']}, all pasted "
+            f"{s['rescaled_pasted']['n']}) | whole figure {s['full']['n']} | split (median): "
+            f"runs {split['runs']:.0f}, metrics {split['metrics']:.0f}, figure "
+            f"{split['figure']:.0f} ms"
         )
     if args.json:
         with open(args.json, "w") as fh:

@@ -20,9 +20,10 @@ Needs ipywidgets (``pip install '.[notebooks]'``); imported when an explorer is 
 from __future__ import annotations
 
 import html
-import io
 import math
+import struct
 import time
+import zlib
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -98,6 +99,29 @@ def _tick_text(value: float, _pos: Any = None) -> str:
     return text.replace("-", "\N{MINUS SIGN}")
 
 
+def _png(rgba: np.ndarray) -> bytes:
+    """Encode an RGBA image as PNG: rows unfiltered, zlib level 1 (a third of Pillow's time).
+
+    Pillow tries a filter per row and needs RGB copied out of the RGBA buffer; the alpha
+    channel (all opaque) costs little once compressed.
+    """
+    h, w = rgba.shape[:2]
+    rows = np.empty((h, 1 + 4 * w), np.uint8)
+    rows[:, 0] = 0  # filter type None
+    rows[:, 1:] = rgba.reshape(h, 4 * w)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (
+            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+        )
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 6, 0, 0, 0)  # 8-bit RGBA
+    return (
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows.data, 1))
+        + chunk(b"IEND", b"")
+    )  # fmt: skip
+
+
 def _gain_range(name: str) -> tuple[float, float]:
     """Return the Kp or Kv panels' fixed y range: the sliders' bounds with a margin (log)."""
     p = PARAMETERS[name]
@@ -136,7 +160,7 @@ def _linear_limits(lo: float, hi: float, old: Any) -> tuple[int, int, float] | N
         if o_lo <= lo - margin and hi + margin <= o_hi and span >= 0.25 * (o_hi - o_lo):
             return None
     pad = 0.15 * span
-    step = _nice_step((span + 2 * pad) / 4)
+    step = _nice_step((span + 2 * pad) / 3)  # 3 to 6 tick labels: a cheaper panel draw
     return math.floor((lo - pad) / step), math.ceil((hi + pad) / step), step
 
 
@@ -171,9 +195,12 @@ class GainExplorer:
         results: the last runs, ``{"CTC": SimulationResult, "Fuzzy CTC": SimulationResult}``.
         stride: every ``stride``-th sample is drawn.
         last_redraw: seconds the last change took (runs, metrics, lines, PNG); ``timings``
-            splits it (s) and says whether the axes were redrawn (``full_draw``).
+            splits it (s) and says whether the whole figure was drawn (``full_draw``), how
+            many axes changed range (``axes_redrawn``) and how many of those were drawn
+            (``panels_drawn``; the others were pasted from earlier renderings).
         full_draws: how many redraws drew the whole figure (first draw, new time window).
-        axes_redraws: how many axes were redrawn alone because their range changed.
+        axes_redraws: how many axes changed range (redrawn alone or pasted in their cell).
+        panels_drawn: how many of those were drawn (a range not rendered before).
         widget: the whole explorer as one ipywidgets box (what a notebook shows).
 
     """
@@ -568,8 +595,6 @@ class GainExplorer:
         before for that range, else drawn alone (fill, ``ax.draw``) and kept. The result
         equals a full draw pixel for pixel (tests/test_explorer.py).
         """
-        from PIL import Image
-
         canvas = self._canvas
         renderer = canvas.get_renderer()
 
@@ -616,10 +641,7 @@ class GainExplorer:
             for line in ax.lines:
                 if line.get_animated():
                     ax.draw_artist(line)
-        buf = io.BytesIO()
-        rgba = np.asarray(canvas.buffer_rgba())
-        Image.fromarray(rgba[..., :3]).save(buf, format="png", compress_level=1)
-        return buf.getvalue()
+        return _png(np.asarray(canvas.buffer_rgba()))
 
     def redraw(self) -> None:
         """Run both controllers with the sliders' values, update the lines, table and image."""
@@ -655,14 +677,16 @@ class GainExplorer:
             full = True
         self.metrics.value = self._metrics_table()
         tabled = time.perf_counter()
+        counts = self.full_draws, self.panels_drawn
         self.image.value = self._render(full, rescaled)
         self.last_redraw = time.perf_counter() - start
         self.timings = {
             "runs": ran - start,
             "metrics": tabled - ran,
             "figure": self.last_redraw - (tabled - start),
-            "full_draw": float(full),
+            "full_draw": float(self.full_draws > counts[0]),
             "axes_redrawn": float(len(rescaled)),
+            "panels_drawn": float(self.panels_drawn - counts[1]),
         }
         self.status.value = self.describe() + (
             f"<br><small>{html.escape(sc.description)} Two runs of {sc.t_final:g} s at "
