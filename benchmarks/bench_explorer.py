@@ -10,7 +10,9 @@ pastes it from an earlier rendering of the same range; a new time window (the di
 scenario) redraws the whole figure. Two sequences, seeded:
 
 - drag: one slider at a time in small steps (what a person does), every slider in turn;
-- jump: every change a random slider to a random value in its range.
+- jump: every change a random slider to a random value in its range;
+- swing: every change a random gain or plant slider to near one end of its range, the
+  other end next time (most of these change the error panels' ranges: the rescale path).
 
 Prints the machine's load (os.getloadavg(), before and after: the 2 cores are shared), then
 per sequence and over both the median and the 90th percentile of the redraw time of the
@@ -68,7 +70,7 @@ def main() -> int:
         ex.set(G1=v)
     rng = np.random.default_rng(0)
     names = [n for n in PARAMETERS if n not in ("mass_scale", "payload")] + ["mass_scale"]
-    records: dict[str, list[tuple[float, dict]]] = {"drag": [], "jump": []}
+    records: dict[str, list[tuple[float, dict]]] = {"drag": [], "jump": [], "swing": []}
     per = max(1, args.changes // len(names))
     for name in names:  # drag
         for v in _values(name, rng, per):
@@ -85,7 +87,20 @@ def main() -> int:
             v = float(rng.uniform(p.low, p.high))
         ex.sliders[name].value = v
         records["jump"].append((ex.last_redraw, dict(ex.timings)))
-    records["both"] = records["drag"] + records["jump"]
+    ex.reset()
+    ex.set(mass_scale=1.0, payload=0.0)
+    swing = ["Kp", "Kv", "Kp_max", "Kv_max", "G1", "mass_scale", "payload"]
+    for i in range(args.changes):  # swing
+        name = str(rng.choice(swing))
+        p = PARAMETERS[name]
+        u = rng.uniform(0.0, 0.15) if i % 2 else rng.uniform(0.85, 1.0)
+        if p.log:
+            v = float(10 ** (math.log10(p.low) + u * (math.log10(p.high) - math.log10(p.low))))
+        else:
+            v = float(p.low + u * (p.high - p.low))
+        ex.sliders[name].value = v
+        records["swing"].append((ex.last_redraw, dict(ex.timings)))
+    records["all"] = records["drag"] + records["jump"] + records["swing"]
     load_after = os.getloadavg()
     print(
         f"load average (1, 5, 15 min): before {', '.join(f'{x:.2f}' for x in load_before)}; "
