@@ -585,12 +585,26 @@ class GainExplorer:
             if min(xs) < 0:
                 continue
             for c in range(nc):
-                cells[self.axes[r, c]] = (slice(H - ys[r], H - ys[r + 1]), slice(xs[c], xs[c + 1]))
+                ax = self.axes[r, c]
+                rows = slice(H - ys[r], H - ys[r + 1])
+                # Left of the axes and right of its y label: the tick labels. The rest of the
+                # cell under the title: the panel. Label and title stay in the background.
+                x_label = math.floor(ax.yaxis.label.get_window_extent(renderer).x1) + 2
+                x_axes = math.floor(ax.bbox.x0) - 1
+                top = ys[r]
+                if ax.title.get_text():
+                    top = min(top, math.floor(ax.title.get_window_extent(renderer).y0) - 1)
+                if not (xs[c] <= x_label < x_axes and ax.bbox.y1 + 2 < top):
+                    continue
+                cells[ax] = (
+                    (rows, slice(x_label, x_axes)),
+                    (slice(H - top, H - ys[r + 1]), slice(x_axes, xs[c + 1])),
+                )
         return cells
 
     def _panel_fits(self, ax: Any, renderer: Any) -> bool:
-        """Whether the tick labels ``ax`` just drew lie inside its cell."""
-        rows, cols = self._cells[ax]
+        """Whether the tick labels ``ax`` just drew lie inside its cell (its left part)."""
+        rows, cols = self._cells[ax][0]
         H = int(round(self.figure.bbox.height))
         for t in ax.get_yticklabels():
             if not t.get_visible() or not t.get_text():
@@ -624,17 +638,26 @@ class GainExplorer:
             face = np.round(np.asarray(self._face) * 255).astype(np.uint8)
             for ax in rescaled:
                 panel = self._panels.pop(key(ax), None)
+                cell = self._cells[ax]
                 if panel is None:
-                    rows, cols = self._cells[ax]
-                    buffer[rows, cols] = face
-                    ax.draw(renderer)  # skips the animated lines
+                    for part in cell:
+                        buffer[part] = face
+                    static = (ax.title, ax.yaxis.label)  # outside the cell: not drawn again
+                    for artist in static:
+                        artist.set_visible(False)
+                    try:
+                        ax.draw(renderer)  # skips the animated lines
+                    finally:
+                        for artist in static:
+                            artist.set_visible(True)
                     if not self._panel_fits(ax, renderer):
                         full = True  # a tick label left its cell: draw everything
                         break
-                    panel = buffer[rows, cols].copy()
+                    panel = [buffer[part].copy() for part in cell]
                     self.panels_drawn += 1
                 self._panels[key(ax)] = panel  # the most recently used last
-                self._background[self._cells[ax]] = panel
+                for part, pixels in zip(cell, panel, strict=True):
+                    self._background[part] = pixels
             else:
                 buffer[...] = self._background
             self.axes_redraws += len(rescaled)
@@ -647,7 +670,7 @@ class GainExplorer:
             self._background = buffer.copy()
             for ax, cell in self._cells.items():
                 if self._panel_fits(ax, renderer):
-                    self._panels[key(ax)] = buffer[cell].copy()
+                    self._panels[key(ax)] = [buffer[part].copy() for part in cell]
             self.full_draws += 1
         elif not rescaled:
             np.asarray(canvas.buffer_rgba())[...] = self._background
