@@ -82,7 +82,7 @@ PARAMETERS: dict[str, Parameter] = {
 _CONTROLLERS = ("CTC", "Fuzzy CTC")
 _COLOURS = ("C0", "C1")
 _MAX_POINTS = 600  # samples drawn per line (the metrics use every sample)
-_YLABEL_PT = 36.0  # y labels this far left of their axes (room for tick labels like "−0.05")
+_YLABEL_PT = 40.0  # y labels this far left of their axes (room for tick labels like "−1500")
 _XLABEL_PT = 16.0  # the x label this far below its axes
 _CACHED_PANELS = 96  # rendered panels kept (about 0.2 MB each), the least recently used go
 
@@ -435,7 +435,7 @@ class GainExplorer:
         fig = Figure(figsize=(3.6 * n, 8.4), dpi=80)
         self._canvas = FigureCanvasAgg(fig)
         axes = fig.subplots(4, n, sharex=True, squeeze=False)
-        fig.subplots_adjust(left=0.07, right=0.98, top=0.9, bottom=0.06, hspace=0.25, wspace=0.3)
+        fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.06, hspace=0.25, wspace=0.3)
         self.axes = axes
         label_at = lambda ax, x, y: offset_copy(ax.transAxes, fig, x, y, units="points")  # noqa: E731
         self.lines: dict[tuple[str, str, int], Any] = {}
@@ -457,6 +457,7 @@ class GainExplorer:
             a_e.axhline(0.0, color="0.6", lw=0.6)
             for ax in axes[:, j]:
                 ax.grid(alpha=0.3)
+                ax.tick_params(axis="y", labelsize=9)
                 # Labels at fixed places (matplotlib would measure every tick label of the
                 # 12 shared axes to place them at each draw of one axes).
                 ax.yaxis.set_label_coords(0.0, 0.5, transform=label_at(ax, -_YLABEL_PT, 0.0))
