@@ -475,7 +475,10 @@ class GainExplorer:
                 ax.yaxis.set_minor_locator(NullLocator())
             a_kv.xaxis.set_major_locator(MaxNLocator(5))
         self._band = [
-            axes[1, j].axhspan(-0.1, 0.1, color="gold", alpha=0.25, lw=0) for j in range(n)
+            # over the grid (zorder 1.5): everything a range changes is drawn after the time
+            # axis, which a rescaled panel keeps (see _render)
+            axes[1, j].axhspan(-0.1, 0.1, color="gold", alpha=0.25, lw=0, zorder=1.6)
+            for j in range(n)
         ]
         fig.suptitle(
             "Classical CTC vs fuzzy CTC: the paper's Figure 3 panels (rows 1-2) and the gains",
@@ -603,6 +606,18 @@ class GainExplorer:
                 )
         return cells
 
+    @staticmethod
+    def _above_time_axis(ax: Any) -> list[Any]:
+        """Return what ax.draw draws after its patch and time axis, in its order (no title)."""
+        skip = {id(a) for a in (ax.patch, ax.xaxis, ax.title, ax._left_title, ax._right_title)}
+        artists = [
+            a for a in ax.get_children()
+            if id(a) not in skip and a.get_visible() and not a.get_animated()
+        ]  # fmt: skip
+        if any(a.get_zorder() < ax.xaxis.get_zorder() for a in artists):
+            raise AssertionError("an artist under the time axis")  # pragma: no cover
+        return sorted(artists, key=lambda a: a.get_zorder())
+
     def _panel_fits(self, ax: Any, renderer: Any) -> bool:
         """Whether the tick labels ``ax`` just drew lie inside its cell (its left part)."""
         rows, cols = self._cells[ax][0]
@@ -641,16 +656,23 @@ class GainExplorer:
                 panel = self._panels.pop(key(ax), None)
                 cell = self._cells[ax]
                 if panel is None:
-                    for part in cell:
-                        buffer[part] = face
-                    static = (ax.title, ax.yaxis.label)  # outside the cell: not drawn again
-                    for artist in static:
-                        artist.set_visible(False)
+                    # The panel as ax.draw makes it: its background and time axis (the same
+                    # for every range: drawn once per time window), then the artists above.
+                    base_key = ("base", *key(ax)[:2], self._xlim)
+                    base = self._panels.get(base_key)
+                    if base is None:
+                        buffer[cell[1]] = face
+                        ax.patch.draw(renderer)
+                        ax.xaxis.draw(renderer)
+                        base = self._panels[base_key] = buffer[cell[1]].copy()
+                    buffer[cell[0]] = face
+                    buffer[cell[1]] = base
+                    ax.yaxis.label.set_visible(False)  # outside the cell: not drawn again
                     try:
-                        ax.draw(renderer)  # skips the animated lines
+                        for artist in self._above_time_axis(ax):
+                            artist.draw(renderer)
                     finally:
-                        for artist in static:
-                            artist.set_visible(True)
+                        ax.yaxis.label.set_visible(True)
                     if not self._panel_fits(ax, renderer):
                         full = True  # a tick label left its cell: draw everything
                         break
