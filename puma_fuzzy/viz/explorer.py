@@ -501,6 +501,7 @@ class GainExplorer:
         self._cells: dict[Any, Any] = {}  # axes -> (rows, columns) of the figure it alone draws in
         self._panels: dict[Any, Any] = {}  # (row, column, ranges, band) -> the cell's pixels
         self._index = {ax: rc for rc, ax in np.ndenumerate(axes)}
+        self._bases: dict[Any, Any] = {}  # axes -> its panel with patch and time axis only
         self._face = to_rgba(fig.get_facecolor())
         self._limits: dict[tuple[int, int], Any] = {}
         self._xlim: float | None = None
@@ -606,6 +607,14 @@ class GainExplorer:
                 )
         return cells
 
+    def _draw_base(self, ax: Any, buffer: Any, face: Any, renderer: Any) -> Any:
+        """Return the pixels of the panel part of ``ax``'s cell with its patch and time axis."""
+        part = self._cells[ax][1]
+        buffer[part] = face
+        ax.patch.draw(renderer)
+        ax.xaxis.draw(renderer)
+        return buffer[part].copy()
+
     @staticmethod
     def _above_time_axis(ax: Any) -> list[Any]:
         """Return what ax.draw draws after its patch and time axis, in its order (no title)."""
@@ -658,13 +667,9 @@ class GainExplorer:
                 if panel is None:
                     # The panel as ax.draw makes it: its background and time axis (the same
                     # for every range: drawn once per time window), then the artists above.
-                    base_key = ("base", *key(ax)[:2], self._xlim)
-                    base = self._panels.get(base_key)
+                    base = self._bases.get(ax)
                     if base is None:
-                        buffer[cell[1]] = face
-                        ax.patch.draw(renderer)
-                        ax.xaxis.draw(renderer)
-                        base = self._panels[base_key] = buffer[cell[1]].copy()
+                        base = self._bases[ax] = self._draw_base(ax, buffer, face, renderer)
                     buffer[cell[0]] = face
                     buffer[cell[1]] = base
                     ax.yaxis.label.set_visible(False)  # outside the cell: not drawn again
@@ -691,9 +696,14 @@ class GainExplorer:
             self._cells = self._find_cells(renderer)
             buffer = np.asarray(canvas.buffer_rgba())
             self._background = buffer.copy()
+            face = np.round(np.asarray(self._face) * 255).astype(np.uint8)
+            self._bases = {}
             for ax, cell in self._cells.items():
                 if self._panel_fits(ax, renderer):
                     self._panels[key(ax)] = [buffer[part].copy() for part in cell]
+                if ax.get_yscale() == "linear":  # the panels that rescale: ready for it
+                    self._bases[ax] = self._draw_base(ax, buffer, face, renderer)
+            buffer[...] = self._background
             self.full_draws += 1
         elif not rescaled:
             np.asarray(canvas.buffer_rgba())[...] = self._background
