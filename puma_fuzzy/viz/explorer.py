@@ -9,7 +9,12 @@ gains Kp(t), Kv(t), and a table of metrics. A button sends the two runs to the m
 
 The figure is a plain matplotlib ``Figure`` drawn by Agg into an ``ipywidgets.Image``, lines
 updated in place (no new figure per change); ``explorer.figure`` shows it in a notebook as a
-PNG too (for a static copy of the notebook, where widgets do not render).
+PNG too (for a static copy of the notebook, where widgets do not render). A change draws only
+the lines over a saved background. The gain panels have fixed log ranges over the sliders'
+bounds; the position and error panels keep their range while the data fit it and fill a
+quarter of it, and a new range (1-2-5 ticks, with headroom) redraws that panel alone into its
+own cell of the figure, or pastes it from an earlier rendering of the same range: the image
+equals a full draw pixel for pixel, in well under 100 ms on 2 cores.
 
 The runs are a pure function of the parameters, :meth:`GainExplorer.run`, so a test (or a
 user) can check the figure against a direct :func:`~puma_fuzzy.simulate`.
