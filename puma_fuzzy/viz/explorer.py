@@ -14,7 +14,7 @@ the lines over a saved background. The gain panels have fixed log ranges over th
 bounds; the position and error panels keep their range while the data fit it and fill a
 quarter of it, and a new range (1-2-5 ticks, with headroom) redraws that panel alone into its
 own cell of the figure, or pastes it from an earlier rendering of the same range: the image
-equals a full draw pixel for pixel, in well under 100 ms on 2 cores.
+equals a full draw pixel for pixel (times: benchmarks/bench_explorer.py).
 
 The runs are a pure function of the parameters, :meth:`GainExplorer.run`, so a test (or a
 user) can check the figure against a direct :func:`~puma_fuzzy.simulate`.
