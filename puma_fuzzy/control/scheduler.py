@@ -20,6 +20,7 @@ error saturates x_p, G2 = 1 / (60 deg/s).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -416,6 +417,12 @@ def _check_mode(mode: str) -> str:
     return "magnitude" if mode == "magnitude" else "linear"
 
 
+@functools.lru_cache(maxsize=32)
+def _paper_system(peak: float, n_points: int | None) -> Any:
+    """Return the paper's system for one SN/SP peak, built once (10 ms; schedulers only read it)."""
+    return paper_fis(peak, n_points=n_points)
+
+
 def paper_scheduler(
     n_joints: int = 3,
     *,
@@ -441,7 +448,8 @@ def paper_scheduler(
     ``peak`` places the SN/SP peaks of :func:`~puma_fuzzy.fuzzy.paper_fis` (0.5: Fig. 2);
     u_max = (2 + peak)/3 follows from the system's output range.
     """
-    fis = paper_fis(peak, n_points=n_points)
+    plain = isinstance(peak, (int, float)) and not isinstance(peak, bool)
+    fis = _paper_system(float(peak), n_points) if plain else paper_fis(peak, n_points=n_points)
     return FuzzyGainScheduler(
         fis,
         fis,

@@ -249,7 +249,6 @@ class GainExplorer:
         self.results: dict[str, Any] = {}
         self.last_redraw = math.nan
         self.error: str | None = None
-        self._systems: dict[float, Any] = {}  # SN/SP peak -> the paper's fuzzy system
         first = _scenario(scenario)
         choices = list(SCENARIOS)
         if first.name not in SCENARIOS:
@@ -362,8 +361,7 @@ class GainExplorer:
     def controllers(self, params: dict[str, float] | None = None) -> dict[str, Any]:
         """Build the classical CTC and the fuzzy CTC of ``params`` (default: the sliders)."""
         from ..control.controllers import classical_ctc, fuzzy_ctc
-        from ..control.scheduler import FuzzyGainScheduler
-        from ..fuzzy.presets import paper_fis
+        from ..control.scheduler import paper_scheduler
 
         p = {**self.params, **(params or {})}
         sc = self.scenario
@@ -371,27 +369,15 @@ class GainExplorer:
             "friction_compensation": sc.friction_compensation,
             "torque_limit": sc.torque_limit,
         }
-        # paper_scheduler(...) with the system kept per SN/SP peak (building it is most of
-        # the 10 ms a scheduler takes; the systems are not changed by their schedulers).
-        fis = self._systems.get(p["peak"])
-        if fis is None:
-            if len(self._systems) >= 32:  # the slider has 17 values; set() takes any
-                self._systems.clear()
-            fis = self._systems[p["peak"]] = paper_fis(p["peak"])
-        scheduler = FuzzyGainScheduler(
-            fis,
-            fis,
-            kp_inputs="e",
-            kv_inputs="edot",
-            mapping="magnitude",
-            n_joints=self.robot.nv,
+        scheduler = paper_scheduler(  # its systems are cached per SN/SP peak (10 ms each)
+            self.robot.nv,
             G1=p["G1"] / DEG,  # 1/deg -> 1/rad
             G2=p["G2"] / DEG,  # s/deg -> s/rad
             Kp_min=min(p["Kp_min"], p["Kp_max"]),
             Kp_max=max(p["Kp_min"], p["Kp_max"]),
             Kv_min=min(p["Kv_min"], p["Kv_max"]),
             Kv_max=max(p["Kv_min"], p["Kv_max"]),
-            tabulate=True,
+            peak=p["peak"],
         )
         return {
             "CTC": classical_ctc(self.robot, p["Kp"], p["Kv"], name="CTC", **common),
