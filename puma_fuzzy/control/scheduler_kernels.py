@@ -70,6 +70,8 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
     kv_map = int(P[t + 3])
     tp = kp_in != 2 and Ip[T_N] > 0  # tabulated one-input systems (table.py)
     tv = kv_in != 2 and Iv[T_N] > 0
+    if tp and tv:  # the common case (the paper's scheduler): half the time of the loop below
+        return _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop)
     j = start % n - 1  # joint index of sample i (a counter: no division per sample)
     for i in range(start, stop):
         j += 1
@@ -87,6 +89,40 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
             return st, i
         Kp[i] = _gain(u, P[2 * n + j], P[3 * n + j], kp_map, P[t + 4], P[t + 5])
         u, st = _system_output(Fv, Iv, kv_in, tv, xe, xd, xv_, muv, Wv, candv, aggv)
+        if st != 0:
+            return st, i
+        Kv[i] = _gain(u, P[4 * n + j], P[5 * n + j], kv_map, P[t + 6], P[t + 7])
+    return 0, -1
+
+
+@njit(cache=True, error_model="numpy")
+def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
+    """:func:`schedule_range_with` when both systems are tabulated one-input systems.
+
+    The same operations, without the general kernel's branches and scratch arrays.
+    """
+    t = 6 * n
+    kp_e = int(P[t]) == 0  # Kp's input: e (else e')
+    kv_e = int(P[t + 1]) == 0
+    kp_map = int(P[t + 2])
+    kv_map = int(P[t + 3])
+    j = start % n - 1
+    for i in range(start, stop):
+        j += 1
+        j = 0 if j == n else j
+        e = ef[i]
+        d = df[i]
+        if not (math.isfinite(e) and math.isfinite(d)):
+            return 1, i
+        a = P[j] * e
+        xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+        a = P[n + j] * d
+        xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+        u, st = table_value(Fp, Ip, xe if kp_e else xd)
+        if st != 0:
+            return st, i
+        Kp[i] = _gain(u, P[2 * n + j], P[3 * n + j], kp_map, P[t + 4], P[t + 5])
+        u, st = table_value(Fv, Iv, xe if kv_e else xd)
         if st != 0:
             return st, i
         Kv[i] = _gain(u, P[4 * n + j], P[5 * n + j], kv_map, P[t + 6], P[t + 7])
