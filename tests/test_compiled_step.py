@@ -742,8 +742,6 @@ STACKED = "controller model: method='{}' asks for the stacked Pinocchio models"
 def _not_compiled(case, puma):
     """(controller, run options, the reason meta["engine"] gives) of a run left to Python."""
     ctc = pf.classical_ctc(puma)
-    if case == "sensor":
-        return ctc, dict(sensor=pf.Sensor(counts_per_rev=4096)), "no sensor model (sensor=...)"
     if case == "user_controller":
         return DampedSliding(puma), {}, f"DampedSliding {NO_LAW}"
     if case == "user_scheduler":
@@ -766,7 +764,7 @@ def _not_compiled(case, puma):
 
 @pytest.mark.parametrize(
     "case",
-    ["sensor", "user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
+    ["user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
      "per_row_scheduler", "serial", "openmp", "tanh"],
 )  # fmt: skip
 def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, plants, case):
@@ -781,10 +779,10 @@ def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, p
 
 
 def test_the_refusal_reaches_the_caller_from_forked_workers(puma, plants):
-    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no sensor model"):
+    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no compiled law"):
         pf.simulate_batch(
             plants, pf.classical_ctc(puma), "paper", 0.05, DT,
-            sensor=pf.Sensor(counts_per_rev=4096), workers=2, engine="compiled", **QUIET,
+            kp_scale=np.linspace(0.8, 1.2, B), workers=2, engine="compiled", **QUIET,
         )  # fmt: skip
 
 

@@ -39,6 +39,7 @@ from ..control.scheduler_kernels import command_parts, command_with
 from ..model import native
 from ..model.friction import sign_friction_into
 from .integrators import euler_step, inside
+from .measurement import _measure
 
 __all__ = ["CompiledPlan", "advance", "plan"]
 
@@ -68,8 +69,6 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         return "engine='python'"
     if native.disabled():
         return native.status()
-    if loop.sensor is not None:
-        return "the compiled step has no sensor model (sensor=...)"
     law = loop.controller.compiled_law()
     if law is None:
         return f"{type(loop.controller).__name__} gives no compiled law (the Python loop runs it)"
@@ -183,13 +182,14 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
 @njit(cache=True)
 def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D, disturbed,
                 kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv,
-                c_fc, p_handles, p_fv, p_fc, world, w, ref, stage, x):  # fmt: skip
+                c_fc, p_handles, p_fv, p_fc, world, w, ref, stage, x, r):  # fmt: skip
     """Stages 2-4 of classical RK4 from (q, v, a) of the step, the Python loop's operations.
 
     Stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the sums
     v + 2 v2 + 2 v3 + v4 and a + 2 a2 + 2 a3 + a4 end in stage[3], stage[4]. With continuous
     control the law runs at every stage (on the noise held since the step), else the step's
-    torque is held. Returns CHUNK_END, or the law's status.
+    torque is held. r > 0: the sensor's encoder resolution (the stages' measured position is
+    quantised). Returns CHUNK_END, or the law's status.
     """
     B, n = q.shape
     qs, vs, as_, sum_v, sum_a, tau_s, qm, vm = (
@@ -218,6 +218,10 @@ def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad
             else:
                 qm[:] = qs
                 vm[:] = vs
+            if r > 0.0:  # a sensor's encoder (SensorState.quantise): nothing sampled here
+                for b in range(B):
+                    for j in range(n):
+                        qm[b, j] = r * np.floor(qm[b, j] / r)
             _rows_into(Qd, g, ref[0])
             _rows_into(Vd, g, ref[1])
             _rows_into(Ad, g, ref[2])
@@ -258,20 +262,32 @@ def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - comp
 def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             kind, scheduled, fz, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
             c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, rk4, continuous,
-            q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
-    """Run steps from st = [k, row, noise cursor, euler first, any frozen] until a stop.
+            q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen,
+            sensed, s_r, s_diff, s_alpha, s_Ts, s_delay, s_v0, sens):  # fmt: skip
+    """Run steps from st = [k, row, noise cursor, euler first, any frozen, sensor first].
 
     Returns CHUNK_END (row C or step N written; the Euler step of k is still to do),
     NOT_FINITE_OR_LIMIT (qn, vn of step k failed the test; nothing applied), NEED_NOISE (the
     drawn noise is used up; call again with more) or LAW_ERROR. ``st`` is updated in place.
     w (7, B, n): the law's work arrays, kept between calls (w[1], w[2]: the gains held).
+
+    With ``sensed`` the measurement is a sensor's (:class:`~.measurement.SensorState`, its
+    kernel ``_measure``): encoder resolution s_r (> 0, else none), velocity by difference
+    (s_diff, first sample s_v0) or the sensor's, filter s_alpha (>= 0, else none), period
+    s_Ts, and with s_delay the torque and gains applied are the previous update's (the first
+    update's at the first). sens (7, B, n), kept between calls: the previous measured
+    position, the filter state, the pending torque, Kp, Kv, the applied Kp, Kv; st[5] is 1
+    until the first update.
     """
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     B, n = q.shape
+    tc = np.empty((B, n))  # with a delay, the torque computed at this update
+    law_tau = tc if s_delay else tau
+    r_stage = s_r if sensed else -1.0  # the RK4 stages' encoder
     ref = np.empty((3, B, n))  # q_d, v_d, a_d of the step, one row per plant
     meas = np.empty((2, B, n))  # the measured q, v
     x = np.empty((B, n))
-    Kp, Kv = w[1], w[2]
+    Kp, Kv = (sens[5], sens[6]) if s_delay else (w[1], w[2])  # the gains logged
     NB = B * n
     fl = (w[3].reshape(NB), w[4].reshape(NB), ref[2].reshape(NB), w[:3].reshape(3 * NB))
     one = D.shape[1] == 1
@@ -297,15 +313,33 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 else:
                     meas[0] = q
                     meas[1] = v
+                first = st[5] == 1
+                if sensed:
+                    qm, vm = _measure(meas[0], meas[1], s_r, s_diff, s_alpha, s_Ts, first, s_v0,
+                                      sens[0], sens[1])  # fmt: skip
+                    meas[0] = qm
+                    meas[1] = vm
+                st[5] = 0
                 _rows_into(Qd, i, ref[0])
                 _rows_into(Vd, i, ref[1])
                 _rows_into(Ad, i, ref[2])
                 status = _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
                               c_handles, c_fv, c_fc, meas[0], meas[1], ref[0], ref[1], ref[2],
-                              tau, w)  # fmt: skip
+                              law_tau, w)  # fmt: skip
                 if status != CHUNK_END:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return status
+                if s_delay:  # SensorState.apply: the previous update's torque and gains
+                    if first:
+                        sens[2] = tc
+                        sens[3] = w[1]
+                        sens[4] = w[2]
+                    tau[:] = sens[2]
+                    sens[5] = sens[3]
+                    sens[6] = sens[4]
+                    sens[2] = tc
+                    sens[3] = w[1]
+                    sens[4] = w[2]
             if disturbed:
                 for b in range(B):
                     for j in range(n):
@@ -329,7 +363,7 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             status = _rk4_stages(
                 i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D,
                 disturbed, kind, scheduled, fz, fl2, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
-                c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, w2, ref2, stage, x,
+                c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, w2, ref2, stage, x, r_stage,
             )  # fmt: skip
             if status != CHUNK_END:
                 st[0], st[1], st[2], st[3] = k, row, cur, 1

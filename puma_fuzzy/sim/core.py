@@ -229,7 +229,7 @@ def run_loop(
     try:
         if not isinstance(compiled, str):
             interrupted = _run_compiled(
-                loop, compiled, q, v, buf, flush, diverge, diverged, st, stop
+                loop, compiled, sensor, q, v, buf, flush, diverge, diverged, st, stop
             )
         while isinstance(compiled, str):
             i = stride * k
@@ -341,6 +341,7 @@ def run_loop(
 def _run_compiled(
     loop: Loop,
     plan: cs.CompiledPlan,
+    sensor: Any,
     q: np.ndarray,
     v: np.ndarray,
     buf: dict[str, np.ndarray],
@@ -353,7 +354,10 @@ def _run_compiled(
     """Run the whole loop with the compiled step (q, v updated in place); return interrupted.
 
     The chunk boundaries, the log and metrics flush, the divergence decisions and the stop
-    flag are the Python loop's; the steps in between are one kernel call.
+    flag are the Python loop's; the steps in between are one kernel call. ``sensor`` (a
+    fresh SensorState, or None): its settings go to the kernel, its state (previous position,
+    filter, pending torque and gains, the first-update flag) lives in arrays kept here, so
+    that it crosses the chunk boundaries.
     """
     B, n = q.shape
     N, C, hold = loop.N, chunk_steps(B), loop.hold
@@ -368,7 +372,17 @@ def _run_compiled(
     qn = np.empty((B, n))
     vn = np.empty((B, n))
     bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
-    state = np.zeros(5, np.int64)  # k, row, noise cursor, Euler first, any frozen
+    state = np.zeros(6, np.int64)  # k, row, noise cursor, Euler first, any frozen, sensor first
+    state[5] = 1
+    sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
+    if sensor is None:
+        s_r, s_diff, s_alpha, s_Ts, s_delay, s_v0 = -1.0, False, -1.0, 1.0, False, sens[0]
+    else:
+        s_r = -1.0 if sensor.r is None else float(sensor.r)
+        s_diff = bool(sensor.difference)
+        s_alpha = -1.0 if sensor.alpha is None else float(sensor.alpha)
+        s_Ts, s_delay = float(sensor.period), bool(sensor.delay)
+        s_v0 = np.ascontiguousarray(sensor.v0, dtype=np.float64)
     state[2] = Nq.shape[0] if noise is not None else 0  # noise: start by drawing
     p, c = plan.plant, plan.ctrl
     while True:
@@ -377,7 +391,8 @@ def _run_compiled(
             noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.fuzzy, plan.Kp,
             plan.Kv, plan.friction_compensation, plan.tau_lim, plan.fns, c.handles, c.Fv, c.Fc,
             p.handles, p.Fv, p.Fc, p.world, loop.rk4, loop.continuous, q, v, a, tau, work, qn,
-            vn, bq, bv, ba, btau, bkp, bkv, diverged,
+            vn, bq, bv, ba, btau, bkp, bkv, diverged, sensor is not None, s_r, s_diff,
+            s_alpha, s_Ts, s_delay, s_v0, sens,
         )  # fmt: skip
         k, row = int(state[0]), int(state[1])
         if code == cs.CHUNK_END:
