@@ -267,7 +267,7 @@ def simulate_batch(
         workers: processes sharing the plants (fork; Linux). None: the cores available when
             the run is big enough (B >= 64 and more than about 1 s of work), else 1.
         engine: ``"auto"`` (the compiled step, :mod:`~puma_fuzzy.sim.compiled_step`, where it
-            applies: semi-implicit Euler, no sensor, a built-in controller, the native
+            applies: Euler or RK4, any sensor, a built-in controller, the native
             library built; else the Python loop), ``"python"`` (always the Python loop) or
             ``"compiled"`` (refused with the reason where it does not apply). Same numbers
             to rounding; ``result.meta["engine"]`` says which ran.

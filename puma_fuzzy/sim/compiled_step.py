@@ -5,7 +5,8 @@ The Python loop of :mod:`~puma_fuzzy.sim.core` makes about ten Python-level call
 kernel), about 1 us each. This module runs the same step in one numba kernel, with
 Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.native`):
 
-1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` and the
+1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` (through
+   the sensor, if any) and the
    controller's compiled law (:class:`~puma_fuzzy.contracts.CompiledLaw`): the same numba
    kernels the Python controllers call (``command_with`` for the fuzzy gains and
    ``a_cmd``, ``pd_command_into`` for fixed gains), then RNEA on the controller's model and its
@@ -20,9 +21,11 @@ Ctrl-C stay in :func:`~puma_fuzzy.sim.core.run_loop`), when the divergence test 
 Python loop decides: raise or freeze), and when it has used the noise drawn for it. The
 numbers are those of the Python loop to rounding (bitwise for one plant; tested).
 
-It applies without a sensor, for controllers that give a compiled law and models the native
-library can hold; :func:`plan` says why it does not apply otherwise,
-and the Python loop runs.
+A sensor (:class:`~puma_fuzzy.sim.measurement.SensorState`) runs in the kernel at each control
+update (noise, encoder, velocity estimate, filter: the Python loop's ``_measure``; then the
+one-period delay of the torque and gains), its state in arrays the caller keeps between
+chunks. It applies for controllers that give a compiled law and models the native library can
+hold; :func:`plan` says why it does not apply otherwise, and the Python loop runs.
 """
 
 from __future__ import annotations
