@@ -31,6 +31,7 @@ from .errors import ConfigurationError
 __all__ = [
     "LAW_CTC",
     "LAW_PD_GRAVITY",
+    "ScheduleBlock",
     "CompiledLaw",
     "Controller",
     "Disturbance",
@@ -79,6 +80,12 @@ class Dynamics(Protocol):
 LAW_CTC = 0  # tau = M (a_d + Kv e' + Kp e) + C v + G [+ F]
 LAW_PD_GRAVITY = 1  # tau = Kp e + Kv e' + G [+ F]
 
+#: A block of a compiled gain schedule (:meth:`GainScheduler.compiled_blocks`): (kind, rows,
+#: floats, ints). ``kind`` names the kernel of :func:`~puma_fuzzy.control.scheduler_kernels.
+#: blocks_command` that evaluates it (the schedulers own the kinds and their layouts);
+#: ``rows`` is the block's row count, or None for every row of the run.
+ScheduleBlock = tuple[int, "int | None", np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True, eq=False)
 class CompiledLaw:
@@ -91,6 +98,8 @@ class CompiledLaw:
         kind: :data:`LAW_CTC` or :data:`LAW_PD_GRAVITY`.
         Kp, Kv: fixed gains, (n,) or (B, n) (ignored when ``fuzzy`` is given).
         fuzzy: the packed arrays (Fa, Ia) of a fuzzy scheduler's fused kernel, or None.
+        blocks: the scheduler's compiled blocks (:meth:`GainScheduler.compiled_blocks`) when
+            ``fuzzy`` is None and the gains are scheduled, else None.
         friction_compensation: add the controller model's F(v).
         tau_limit: (n,) N m, or None.
 
@@ -102,6 +111,7 @@ class CompiledLaw:
     fuzzy: tuple[np.ndarray, np.ndarray] | None
     friction_compensation: bool
     tau_limit: np.ndarray | None
+    blocks: list[ScheduleBlock] | None = None
 
 
 class GainScheduler:
@@ -137,6 +147,19 @@ class GainScheduler:
         None (the default): the compiled step does not apply and the Python loop runs.
         """
         return None
+
+    def compiled_blocks(self) -> list[ScheduleBlock] | None:
+        """Return the schedule as blocks of rows for the compiled step, or None (Python loop).
+
+        Each block is (kind, rows, floats, ints), evaluated by
+        :func:`~puma_fuzzy.control.scheduler_kernels.blocks_command` with the same operations
+        as :meth:`command`. The default: the fused kernel of :meth:`compiled` as one block of
+        every row, or None.
+        """
+        fused = self.compiled()
+        if fused is None:
+            return None
+        return [(0, self.n_rows, fused[0], fused[1])]  # 0: BLOCK_FUSED of scheduler_kernels
 
 
 @runtime_checkable

@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
+from puma_fuzzy.control.scheduler import G1_DEFAULT
+from puma_fuzzy.control.stacked import StackedScheduler
 from tests.test_compiled_step import DT, NOISE_STD, QUIET, TIGHT, TOL, B, assert_runs_equal
 
 pytestmark = pytest.mark.usefixtures("native_lib")
@@ -181,3 +183,63 @@ def test_the_sensor_is_not_ignored(puma, plants, start):
     delayed = run(pf.Sensor(delay=1))
     # the applied torque is the previous update's: logged gains follow it
     assert np.isfinite(delayed.Kp).all()
+
+
+# ------------------------------------------------- stacked and per-row schedulers (the tuner)
+def family_params(family, rows, seed=2):
+    """(rows, 3) parameters of each candidate, drawn from the family's space (peaks in runs)."""
+    rng = np.random.default_rng(seed)
+    params = {}
+    for name, p in family.space.items():
+        lo, hi = (np.log(p.low), np.log(p.high)) if p.log else (p.low, p.high)
+        x = rng.uniform(lo, hi, (rows, 1))
+        x = np.exp(x) if p.log else x
+        if p.step:
+            x = p.low + np.round((x - p.low) / p.step) * p.step
+        params[name] = np.repeat(x, 3, axis=1)
+    if "peak" in params:  # three runs of equal peaks: a stacked scheduler of three blocks
+        params["peak"][:2], params["peak"][2:4], params["peak"][4:] = 0.3, 0.6, 0.4
+    return params
+
+
+@pytest.mark.parametrize("family", [pf.FuzzyFamily(), pf.RampFamily()], ids=["fuzzy", "ramp"])
+@pytest.mark.parametrize("sensed", [False, True], ids=["ideal", "sensor"])
+def test_the_tuner_families_run_compiled_as_the_python_loop(puma, plants, start, family,
+                                                            sensed):  # fmt: skip
+    ctrl = family.build(puma, family_params(family, B), torque_limit=TIGHT)
+    sensor = make_sensor("difference", True, True, True) if sensed else None
+    q0, v0 = start
+
+    def run(engine, workers=1):
+        return pf.simulate_batch(
+            plants, ctrl, "paper", T_RUN, DT, q0=q0, v0=v0, sensor=sensor, engine=engine,
+            workers=workers, **control_kw("zoh"), **QUIET,
+        )  # fmt: skip
+
+    got, ref = both(run)
+    assert_runs_equal(got, ref, tol=TOL, what=family.name)
+    split = run("compiled", workers=2)  # the blocks cut at the workers' rows
+    assert split.meta["engine"] == "compiled"
+    assert_runs_equal(split, ref, tol=TOL, what=family.name)
+
+
+@pytest.mark.parametrize("control", ["continuous", "zoh"])
+def test_per_row_and_stacked_schedulers_equal_the_python_loop(puma, plants, start, control):
+    """A per-row fuzzy scheduler, a shared one and a shared ramp stacked, without a sensor."""
+    G1 = np.full((2, 3), G1_DEFAULT) * np.array([[0.8], [1.3]])  # 1/rad
+    per_row = pf.paper_scheduler(G1=G1)
+    stacked = StackedScheduler(
+        [per_row, pf.paper_scheduler(), pf.RampScheduler(3, Kp_max=900.0)], sizes=[2, 2, 1]
+    )
+    q0, v0 = start
+    for sched, rows in ((per_row, 2), (stacked, B)):
+        ctrl = pf.fuzzy_ctc(puma, scheduler=sched)
+
+        def run(engine, ctrl=ctrl, rows=rows):
+            return pf.simulate_batch(
+                plants[:rows], ctrl, "paper", 0.3, DT, q0=q0[:rows], v0=v0[:rows],
+                engine=engine, **control_kw(control), **QUIET,
+            )  # fmt: skip
+
+        got, ref = both(run)
+        assert_runs_equal(got, ref, tol=TOL, what=repr(sched))

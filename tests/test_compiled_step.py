@@ -751,9 +751,6 @@ def _not_compiled(case, puma):
         return ctc, dict(kp_scale=np.linspace(0.8, 1.2, B)), CTC_NO_LAW
     if case == "kv_scale_fuzzy":
         return pf.fuzzy_ctc(puma), dict(kv_scale=1.1), CTC_NO_LAW
-    if case == "per_row_scheduler":
-        G1 = np.full((B, 3), G1_DEFAULT) * np.linspace(0.8, 1.2, B)[:, None]  # 1/rad
-        return pf.fuzzy_ctc(puma, scheduler=pf.paper_scheduler(G1=G1)), {}, CTC_NO_LAW
     if case in ("serial", "openmp"):
         return ctc, dict(method=case), STACKED.format(case)
     if case == "tanh":
@@ -765,7 +762,7 @@ def _not_compiled(case, puma):
 @pytest.mark.parametrize(
     "case",
     ["user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
-     "per_row_scheduler", "serial", "openmp", "tanh"],
+     "serial", "openmp", "tanh"],
 )  # fmt: skip
 def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, plants, case):
     ctrl, kw, why = _not_compiled(case, puma)

@@ -210,20 +210,23 @@ class ComputedTorqueController(Controller):
     def compiled_law(self) -> CompiledLaw | None:
         """Return the law for the compiled step: fixed gains or a fuzzy scheduler's fused kernel.
 
-        None with gain scales, a scheduler without a fused kernel, or an overridden method.
+        None with gain scales, a scheduler without a fused kernel or compiled blocks
+        (:meth:`~puma_fuzzy.contracts.GainScheduler.compiled_blocks`), or an overridden method.
         """
         own = ComputedTorqueController
         if type(self).torque is not own.torque or type(self).command is not Controller.command:
             return None
         if self.kp_scale is not None or self.kv_scale is not None:
             return None
-        fuzzy = None
+        fuzzy = blocks = None
         if self.scheduler is not None:
             fuzzy = self.scheduler.compiled()
             if fuzzy is None:
-                return None
+                blocks = self.scheduler.compiled_blocks()
+                if blocks is None:
+                    return None
         return CompiledLaw(
-            LAW_CTC, self.Kp, self.Kv, fuzzy, self.friction_compensation, self.tau_limit
+            LAW_CTC, self.Kp, self.Kv, fuzzy, self.friction_compensation, self.tau_limit, blocks
         )
 
     def describe(self) -> dict[str, Any]:

@@ -21,6 +21,7 @@ import numpy as np
 from ..contracts import GainScheduler
 from ..errors import ConfigurationError
 from .controllers import per_row_parameter
+from .scheduler_kernels import BLOCK_RAMP
 
 __all__ = ["RampScheduler"]
 
@@ -93,6 +94,20 @@ class RampScheduler(GainScheduler):
         Kp = self.Kp_min + (self.Kp_max - self.Kp_min) * rp
         Kv = self.Kv_min + (self.Kv_max - self.Kv_min) * rv
         return Kp, Kv
+
+    def compiled_blocks(self) -> list[Any] | None:
+        """Return the ramp as one compiled block (parameters per row, or per joint if shared).
+
+        None when :meth:`gains` or :meth:`command` is overridden.
+        """
+        if type(self).gains is not RampScheduler.gains or type(self).command is not (
+            GainScheduler.command
+        ):
+            return None
+        n = self.n_joints
+        shape = (n,) if self.n_rows is None else (self.n_rows, n)
+        F = np.concatenate([np.broadcast_to(getattr(self, k), shape).ravel() for k in _NAMES])
+        return [(BLOCK_RAMP, self.n_rows, F, np.zeros(0, np.int64))]
 
     def rows(self, lo: int, hi: int) -> RampScheduler:
         """Return the scheduler of rows lo..hi-1 (itself when no parameter is per row)."""

@@ -337,6 +337,24 @@ class FuzzyGainScheduler(GainScheduler):
             return None
         return self._Fa, self._Ia
 
+    def compiled_blocks(self) -> list[Any] | None:
+        """Return the fused kernel, or per row the kernel and the (B, n) parameters, as a block.
+
+        Per row: the kernel on unit parameters with this scheduler's parameters around it
+        (``_row_gains``). None when :meth:`command` or :meth:`gains` is overridden.
+        """
+        own = FuzzyGainScheduler
+        if type(self).command is not own.command or type(self).gains is not own.gains:
+            return None
+        if self.n_rows is None:
+            return super().compiled_blocks()
+        B, n = self.n_rows, self.n_joints
+        params = [
+            np.broadcast_to(x, (B, n)).ravel()
+            for x in (self.G1, self.G2, self.Kp_min, self.Kp_max, self.Kv_min, self.Kv_max)
+        ]
+        return [(K.BLOCK_FUZZY_ROWS, B, np.concatenate([self._Fa, *params]), self._Ia)]
+
     def command(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -182,3 +182,103 @@ def schedule_parallel(Fa, Ia, e, edot, out, n_chunks):
         if status[c] != 0:
             return 4 * where[c] + status[c]
     return -1
+
+
+# ---- compiled schedules in blocks of rows ----------------------------------------------
+# A schedule handed to the compiled step as blocks (GainScheduler.compiled_blocks): each
+# block's kind names the kernel below, its floats and ints are the scheduler's own layout.
+BLOCK_FUSED = 0  # a FuzzyGainScheduler with shared parameters: (Fa, Ia) of command_serial
+BLOCK_FUZZY_ROWS = 1  # per-row parameters: Fa (unit P) | G1, G2, Kp_min, Kp_max, Kv_min, Kv_max
+BLOCK_RAMP = 2  # RampScheduler: G1, G2, Kp_min, Kp_max, Kv_min, Kv_max, each rows * n or n
+_HEAD = 7  # ints per block: kind, row lo, row hi, float lo, float hi, int lo, int hi
+
+
+def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] | str:
+    """Pack blocks (kind, rows, floats, ints) of B rows into (F, I) for :func:`blocks_command`.
+
+    Returns the reason (a string) when the blocks do not cover B rows.
+    """
+    head = [len(blocks), n]
+    fl: list[np.ndarray] = []
+    il: list[np.ndarray] = []
+    f0 = 0
+    i0 = 2 + _HEAD * len(blocks)
+    row = 0
+    for kind, rows, F, I in blocks:
+        rows = B if rows is None else int(rows)
+        F = np.asarray(F, dtype=np.float64).ravel()
+        I = np.asarray(I, dtype=np.int64).ravel()
+        head += [int(kind), row, row + rows, f0, f0 + F.size, i0, i0 + I.size]
+        fl.append(F)
+        il.append(I)
+        f0 += F.size
+        i0 += I.size
+        row += rows
+    if row != B:
+        return f"the scheduler's blocks cover {row} rows, the run has {B}"
+    Fo = np.concatenate([np.zeros(0), *fl])
+    Io = np.concatenate([np.asarray(head, dtype=np.int64), *il])
+    return np.ascontiguousarray(Fo), np.ascontiguousarray(Io)
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_command(F, I, e, ed, adf, o):
+    """Write the CTC command of a schedule in blocks: o (3 N,) = a_cmd, Kp, Kv (flat e, ed, adf).
+
+    Per block the operations of the scheduler's own :meth:`command`: the fused fuzzy kernel
+    (shared parameters), the kernel on scaled inputs with unit parameters then
+    K_min + (K_max - K_min) r (per-row parameters, ``FuzzyGainScheduler._row_gains``), or the
+    ramp (``RampScheduler.gains``); then a_cmd = a_d + Kv e' + Kp e. Returns -1, or
+    4 * (flat index) + status on a non-finite error.
+    """
+    N = e.size
+    a = o[:N]
+    Kp = o[N : 2 * N]
+    Kv = o[2 * N :]
+    nb = I[0]
+    n = I[1]
+    for k in range(nb):
+        h = 2 + _HEAD * k
+        kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+        Fb = F[I[h + 3] : I[h + 4]]
+        Ib = I[I[h + 5] : I[h + 6]]
+        m = t - s
+        if kind == BLOCK_FUSED:
+            Fp, Ip, Fv, Iv, P, nj = _unpack(Fb, Ib)
+            st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, s, t)
+            if st != 0:
+                return 4 * i + st
+        elif kind == BLOCK_FUZZY_ROWS:
+            c = Fb.size - 6 * m
+            Fp, Ip, Fv, Iv, P, nj = _unpack(Fb[:c], Ib)
+            R = Fb[c:]
+            es = np.empty(m)
+            ds = np.empty(m)
+            for x in range(m):
+                es[x] = R[x] * e[s + x]
+                ds[x] = R[m + x] * ed[s + x]
+            rp = np.empty(m)
+            rv = np.empty(m)
+            st, i = _schedule_range(Fp, Ip, Fv, Iv, es, ds, P, n, rp, rv, 0, m)
+            if st != 0:
+                return 4 * (s + i) + st
+            for x in range(m):
+                lo = R[2 * m + x]
+                Kp[s + x] = lo + (R[3 * m + x] - lo) * rp[x]
+                lo = R[4 * m + x]
+                Kv[s + x] = lo + (R[5 * m + x] - lo) * rv[x]
+        else:  # BLOCK_RAMP: parameters per row (rows * n each) or shared (n each)
+            L = Fb.size // 6
+            for x in range(m):
+                y = x if L == m else x % n
+                r = Fb[y] * abs(e[s + x])
+                r = 1.0 if r > 1.0 else r  # np.minimum(1, r), NaN kept
+                lo = Fb[2 * L + y]
+                Kp[s + x] = lo + (Fb[3 * L + y] - lo) * r
+                r = Fb[L + y] * abs(ed[s + x])
+                r = 1.0 if r > 1.0 else r
+                lo = Fb[4 * L + y]
+                Kv[s + x] = lo + (Fb[5 * L + y] - lo) * r
+    for j in range(N):
+        a[j] = adf[j] + Kv[j] * ed[j] + Kp[j] * e[j]
+    return -1

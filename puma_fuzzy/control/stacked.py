@@ -108,6 +108,25 @@ class StackedScheduler(GainScheduler):
             )
         return a, Kp, Kv
 
+    def compiled_blocks(self) -> list[Any] | None:
+        """Return the parts' compiled blocks one after the other.
+
+        None when a part has none, or when :meth:`command` or :meth:`gains` is overridden.
+        """
+        own = StackedScheduler
+        if type(self).command is not own.command or type(self).gains is not own.gains:
+            return None
+        out: list[Any] = []
+        for p, size in zip(self.parts, self.sizes, strict=True):
+            blocks = p.compiled_blocks()
+            if blocks is None:
+                return None
+            if len(blocks) == 1:  # a part of shared parameters serves its block's rows
+                kind, _, floats, ints = blocks[0]
+                blocks = [(kind, size, floats, ints)]
+            out.extend(blocks)
+        return out
+
     def rows(self, lo: int, hi: int) -> StackedScheduler:
         """Return the stacked scheduler of rows lo..hi-1 (parts cut at the block edges)."""
         parts, sizes = _cut(self.parts, self.offsets, lo, hi)

@@ -38,7 +38,7 @@ from numba import njit
 
 from ..contracts import LAW_CTC
 from ..control.controllers import pd_command_into
-from ..control.scheduler_kernels import command_parts, command_with
+from ..control.scheduler_kernels import blocks_command, command_parts, command_with, pack_blocks
 from ..model import native
 from ..model.friction import sign_friction_into
 from .integrators import euler_step, inside
@@ -55,8 +55,9 @@ class CompiledPlan:
     """What the kernel needs besides the loop's own arrays (built in the running process)."""
 
     kind: int
-    scheduled: bool
-    fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when fixed)
+    scheduled: int  # 0 fixed gains, 1 the fused fuzzy kernel, 2 the scheduler's blocks
+    fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when
+    # fixed), then the packed blocks (F, I) of blocks_command (placeholders unless blocks)
     Kp: np.ndarray  # (R, n) fixed gains
     Kv: np.ndarray
     friction_compensation: bool
@@ -81,12 +82,20 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
     plant_rows = loop.plant.native_rows()
     if isinstance(plant_rows, str):
         return f"plant: {plant_rows}"
-    n = int(loop.q0.shape[1])
+    B, n = (int(x) for x in loop.q0.shape)
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
+    parts = _placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy)
+    blocks: tuple = (np.zeros(1), np.zeros(1, np.int64))
+    if law.fuzzy is None and law.blocks is not None:
+        packed = pack_blocks(law.blocks, B, n)
+        if isinstance(packed, str):
+            return f"{type(loop.controller).__name__}: {packed}"
+        blocks = packed
+    scheduled = 1 if law.fuzzy is not None else (2 if law.blocks is not None else 0)
     return CompiledPlan(
         kind=law.kind,
-        scheduled=law.fuzzy is not None,
-        fuzzy=_placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy),
+        scheduled=scheduled,
+        fuzzy=(*parts, *blocks),
         Kp=np.ascontiguousarray(np.asarray(law.Kp, float).reshape(-1, n)),
         Kv=np.ascontiguousarray(np.asarray(law.Kv, float).reshape(-1, n)),
         friction_compensation=law.friction_compensation,
@@ -152,8 +161,11 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
                 for j in range(n):
                     e[b, j] = qd[b, j] - qm[b, j]
                     ed[b, j] = vd[b, j] - vm[b, j]
-            Fp, Ip, Fv, Iv, P, nj, sp, sv = fz
-            if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, fl[0], fl[1], fl[2], fl[3]) >= 0:
+            Fp, Ip, Fv, Iv, P, nj, sp, sv, sF, sI = fz
+            if scheduled == 1:
+                if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, fl[0], fl[1], fl[2], fl[3]) >= 0:
+                    return LAW_ERROR
+            elif blocks_command(sF, sI, fl[0], fl[1], fl[2], fl[3]) >= 0:
                 return LAW_ERROR
         else:
             pd_command_into(qm, vm, qd, vd, ad, Kp_fix, Kv_fix, a_cmd)
