@@ -32,6 +32,12 @@ candidates (24 runs; ``--quick`` 2, ``--naive-candidates 24`` all), timed and ex
 24, labelled so (the naive rate does not depend on K). Its metrics are compared with the
 batch rows'.
 
+``--realistic``: only the compiled step's realistic-loop line: 192 rows in one process
+(``workers=1``), the study's sensor (``Sensor(2**18 counts, "difference", 200 Hz filter,
+delay=1, std_q=2e-5)``) under the ``fuzzy_grid`` family's stacked scheduler, beside the plain
+batch of the same size (shared ``fuzzy_ctc``, no sensor), on the same 192 perturbed plants;
+both rates (plant-steps/s, median of the rounds) and their ratio (target >= 0.77).
+
 ``--rounds R`` sets the interleaved rounds (default 3, quick 1). ``--profile`` prints a
 cProfile of one K = 192 ``fuzzy_grid`` evaluation run in this process (``workers=1``, so the
 profile sees the work) and a per-call breakdown of one step at 1536 rows. The machine's
@@ -312,6 +318,60 @@ def _breakdown(nominal, fam, params, cond) -> None:  # noqa: ANN001
 
 
 # ---- driver ----------------------------------------------------------------------------------
+def _realistic(rounds: int, t_final: float) -> dict[str, Any]:
+    """Time the realistic loop (study sensor + stacked fuzzy family) and the plain fuzzy batch."""
+    nominal = pf.load_puma()
+    n, B = int(nominal.nv), 192
+    rng = np.random.default_rng(7)
+    plants = [
+        nominal.perturbed(
+            mass_scale=rng.uniform(0.8, 1.2, n), friction_scale=rng.uniform(0.7, 1.3, n),
+            payload_mass=rng.uniform(0.0, 2.0),
+        )
+        for _ in range(B)
+    ]  # fmt: skip
+    q0 = np.deg2rad(rng.uniform(-9.0, 9.0, (B, n)))
+    s = _study.STANDARD
+    sensor = pf.Sensor(
+        counts_per_rev=s.counts_per_rev, velocity="difference", velocity_cutoff=s.velocity_cutoff,
+        delay=s.delay, noise=pf.MeasurementNoise(std_q=s.std_q, seed=1),
+    )  # fmt: skip
+    fam = _families()["fuzzy_grid"]
+    stacked = fam.build(nominal, fam.complete(_candidates(fam, B, n, seed=B), B, n), **OPTIONS)
+    plain = pf.fuzzy_ctc(nominal, **OPTIONS)
+    kw = dict(q0=q0, log_every=0, workers=1, progress=False, **LOOP)
+    cases = {
+        "plain fuzzy batch (shared fuzzy_ctc, no sensor)": dict(controller=plain),
+        "realistic loop (study sensor + fuzzy_grid stacked)": dict(
+            controller=stacked, sensor=sensor
+        ),
+    }
+    for c in cases.values():  # warm up (compile) and check that both run compiled
+        extra = {k: v for k, v in c.items() if k != "controller"}
+        res = pf.simulate_batch(plants, c["controller"], "paper", 0.05, 1e-3, **extra, **kw)
+        c["engine"] = res.meta["engine"]
+    N = int(round(t_final / 1e-3))
+    rates: dict[str, list[float]] = {label: [] for label in cases}
+    load = os.getloadavg()[0]
+    for r in range(rounds):
+        for label, c in cases.items():
+            extra = {k: v for k, v in c.items() if k not in ("controller", "engine")}
+            t0 = time.perf_counter()
+            pf.simulate_batch(plants, c["controller"], "paper", t_final, 1e-3, **extra, **kw)
+            rate = B * N / (time.perf_counter() - t0)
+            rates[label].append(rate)
+            print(f"  round {r + 1} {label:<52} {rate:>11,.0f} plant-steps/s", flush=True)
+    med = {label: statistics.median(x) for label, x in rates.items()}
+    plain_rate, real_rate = med.values()
+    print(f"\nrealistic loop vs plain fuzzy batch, {B} rows, workers=1, {t_final:g} s runs, "
+          f"load {load:.2f} before, {os.getloadavg()[0]:.2f} after")  # fmt: skip
+    for label, c in cases.items():
+        print(f"  {label:<52} {med[label]:>11,.0f} plant-steps/s  engine {c['engine']}")
+    ratio = real_rate / plain_rate
+    print(f"  ratio realistic / plain: {ratio:.2f}x (target >= 0.77x)")
+    return {"rates": med, "ratio": ratio, "engines": {k: c["engine"] for k, c in cases.items()}}
+
+
 def _med(runs: list[dict], key: str) -> float:
     return statistics.median(r[key] for r in runs)
 
@@ -326,8 +386,18 @@ def main() -> int:
         help="candidates of K=24 run the naive way (default 3, quick 2; the rest extrapolated)",
     )  # fmt: skip
     ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 3)")
+    ap.add_argument(
+        "--realistic", action="store_true",
+        help="only the realistic loop (sensor + stacked fuzzy) against the plain fuzzy batch",
+    )  # fmt: skip
     args = ap.parse_args()
     quick = args.quick
+    if args.realistic:
+        out = _realistic(args.rounds or (1 if quick else 3), 0.5 if quick else 2.0)
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(out, fh, indent=2)
+        return 0
     t_final = 0.5 if quick else 2.0
     rounds = args.rounds or (1 if quick else 3)
     naive_k = args.naive_candidates or (2 if quick else 3)
