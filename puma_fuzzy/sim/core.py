@@ -408,9 +408,12 @@ def _run_compiled(
                 return True
         elif code == cs.NEED_NOISE:
             st["written"] = k
-            draws = [noise.next() for _ in range(block)]
-            Nq = np.ascontiguousarray(np.stack([d[0] for d in draws]))
-            Nv = np.ascontiguousarray(np.stack([d[1] for d in draws]))
+            if hasattr(noise, "take"):  # NoiseStreams: the block in a few generator calls
+                Nq, Nv = noise.take(block)
+            else:  # a NoiseSource's streams with next() only
+                draws = [noise.next() for _ in range(block)]
+                Nq = np.ascontiguousarray(np.stack([d[0] for d in draws]))
+                Nv = np.ascontiguousarray(np.stack([d[1] for d in draws]))
             state[2] = 0
         elif code == cs.NOT_FINITE_OR_LIMIT:
             st["written"] = k + 1

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .._validation import finite_array, grid_samples, per_joint, real_number
 from ..errors import ConfigurationError, InputError
@@ -243,20 +244,53 @@ class NoiseStreams:
             ]
         )  # (B, 2, n)
         self._gens = [m.generator() for m in self.noises]
-        self._buf = np.empty((0, self.n_rows, 2, n))
+        self._raw = np.empty((self.n_rows, 0, 2, n))  # standard normals, (B, m, 2, n)
         self._pos = 0
 
     def rows(self, lo: int, hi: int) -> NoiseStreams:
         """Streams of plants lo..hi-1 (fresh generators, same numbers)."""
         return NoiseStreams(self.noises[lo:hi], self.n_joints)
 
+    def _refill(self, m: int) -> None:
+        """Draw the next m updates of every stream (a generator's numbers do not depend on m)."""
+        if self._raw.shape[1] != m:
+            self._raw = np.empty((self.n_rows, m, 2, self.n_joints))
+        for g, row in zip(self._gens, self._raw, strict=True):
+            g.standard_normal(out=row)
+        self._pos = 0
+
     def next(self) -> tuple[np.ndarray, np.ndarray]:
         """(dq, dv) of the next control update, each (B, n) (rad, rad/s)."""
-        if self._pos == self._buf.shape[0]:
-            m = self.BLOCK
-            raw = np.stack([g.standard_normal((m, 2, self.n_joints)) for g in self._gens], axis=1)
-            self._buf = raw * self.std  # (m, B, 2, n)
-            self._pos = 0
-        x = self._buf[self._pos]
+        if self._pos == self._raw.shape[1]:
+            self._refill(self.BLOCK)
+        x = self._raw[:, self._pos] * self.std  # (B, 2, n)
         self._pos += 1
         return x[:, 0], x[:, 1]
+
+    def take(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """(dq, dv) of the next m control updates, each (m, B, n) C-contiguous: m :meth:`next`.
+
+        The same numbers as m calls of :meth:`next`, drawn in fewer generator calls.
+        """
+        B, n = self.n_rows, self.n_joints
+        dq = np.empty((m, B, n))
+        dv = np.empty((m, B, n))
+        o = 0
+        while o < m:
+            if self._pos == self._raw.shape[1]:  # one call per stream for what is left
+                self._refill(max(self.BLOCK, m - o))
+            c = min(m - o, self._raw.shape[1] - self._pos)
+            _scaled_into(self._raw, self._pos, c, self.std, dq, dv, o)
+            self._pos += c
+            o += c
+        return dq, dv
+
+
+@njit(cache=True)
+def _scaled_into(raw, pos, c, std, dq, dv, o):  # pragma: no cover - compiled
+    """dq[o + t, b] = raw[b, pos + t, 0] std[b, 0], dv likewise with 1, for t < c."""
+    for b in range(raw.shape[0]):  # raw read in order; the rows written stay in cache
+        for t in range(c):
+            for j in range(raw.shape[3]):
+                dq[o + t, b, j] = raw[b, pos + t, 0, j] * std[b, 0, j]
+                dv[o + t, b, j] = raw[b, pos + t, 1, j] * std[b, 1, j]
