@@ -22,7 +22,17 @@ import pytest
 import puma_fuzzy as pf
 from puma_fuzzy.control.scheduler import G1_DEFAULT
 from puma_fuzzy.control.stacked import StackedScheduler
-from tests.test_compiled_step import DT, NOISE_STD, QUIET, TIGHT, TOL, B, assert_runs_equal
+from puma_fuzzy.sim.disturbances import NoiseStreams
+from tests.test_compiled_step import (
+    DT,
+    NOISE_STD,
+    QUIET,
+    TIGHT,
+    TOL,
+    B,
+    ConstantGains,
+    assert_runs_equal,
+)
 
 pytestmark = pytest.mark.usefixtures("native_lib")
 
@@ -243,3 +253,25 @@ def test_per_row_and_stacked_schedulers_equal_the_python_loop(puma, plants, star
 
         got, ref = both(run)
         assert_runs_equal(got, ref, tol=TOL, what=repr(sched))
+
+
+def test_a_stacked_scheduler_with_a_user_part_keeps_the_python_loop(puma, plants):
+    """No compiled description from one part: the whole run stays in the Python loop."""
+    stacked = StackedScheduler([pf.paper_scheduler(), ConstantGains(300.0, 35.0)], sizes=[3, 2])
+    res = pf.simulate_batch(plants, pf.fuzzy_ctc(puma, scheduler=stacked), "paper", 0.02, DT,
+                            **QUIET)  # fmt: skip
+    assert res.meta["engine"].startswith("python ("), res.meta["engine"]
+
+
+@pytest.mark.parametrize("sizes", [(5, 300, 1001, 3), (128, 1, 127, 256)])
+def test_noise_blocks_are_the_draws_of_next(sizes):
+    """NoiseStreams.take(m), the compiled step's blocks, gives m next() draws, in order."""
+    noise = pf.MeasurementNoise([2e-5, 1e-4, 3e-5], 1e-3, seed=11)
+    a = NoiseStreams([noise.for_plant(i) for i in range(4)], 3)
+    b = NoiseStreams([noise.for_plant(i) for i in range(4)], 3)
+    for m in sizes:
+        dq, dv = a.take(m)
+        draws = [b.next() for _ in range(m)]
+        assert dq.flags.c_contiguous and dq.shape == (m, 4, 3)
+        np.testing.assert_array_equal(dq, np.stack([d[0] for d in draws]))
+        np.testing.assert_array_equal(dv, np.stack([d[1] for d in draws]))
