@@ -82,7 +82,7 @@ LAW_PD_GRAVITY = 1  # tau = Kp e + Kv e' + G [+ F]
 
 #: A block of a compiled gain schedule (:meth:`GainScheduler.compiled_blocks`): (kind, rows,
 #: floats, ints). ``kind`` names the kernel of :func:`~puma_fuzzy.control.scheduler_kernels.
-#: blocks_command` that evaluates it (the schedulers own the kinds and their layouts);
+#: block_args` that evaluates it (the schedulers own the kinds and their layouts);
 #: ``rows`` is the block's row count, or None for every row of the run.
 ScheduleBlock = tuple[int, "int | None", np.ndarray, np.ndarray]
 
@@ -152,7 +152,7 @@ class GainScheduler:
         """Return the schedule as blocks of rows for the compiled step, or None (Python loop).
 
         Each block is (kind, rows, floats, ints), evaluated by
-        :func:`~puma_fuzzy.control.scheduler_kernels.blocks_command` with the same operations
+        :func:`~puma_fuzzy.control.scheduler_kernels.block_args` with the same operations
         as :meth:`command`. The default: the fused kernel of :meth:`compiled` as one block of
         every row, or None.
         """

@@ -194,7 +194,7 @@ _HEAD = 7  # ints per block: kind, row lo, row hi, float lo, float hi, int lo, i
 
 
 def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] | str:
-    """Pack blocks (kind, rows, floats, ints) of B rows into (F, I) for :func:`blocks_command`.
+    """Pack blocks (kind, rows, floats, ints) of B rows into (F, I) for :func:`block_args`.
 
     Returns the reason (a string) when the blocks do not cover B rows.
     """
@@ -216,69 +216,98 @@ def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] |
         row += rows
     if row != B:
         return f"the scheduler's blocks cover {row} rows, the run has {B}"
-    Fo = np.concatenate([np.zeros(0), *fl])
-    Io = np.concatenate([np.asarray(head, dtype=np.int64), *il])
-    return np.ascontiguousarray(Fo), np.ascontiguousarray(Io)
+    Fo = np.ascontiguousarray(np.concatenate([np.zeros(0), *fl]))
+    Io = np.ascontiguousarray(np.concatenate([np.asarray(head, dtype=np.int64), *il]))
+    Fo.setflags(write=False)  # read-only: the types of a scheduler's own packed arrays
+    Io.setflags(write=False)
+    return Fo, Io
 
 
 @njit(cache=True, error_model="numpy")
-def blocks_command(F, I, e, ed, adf, o):
-    """Write the CTC command of a schedule in blocks: o (3 N,) = a_cmd, Kp, Kv (flat e, ed, adf).
+def n_blocks(I):
+    """Return the number of blocks of a packed schedule."""
+    return I[0]
 
-    Per block the operations of the scheduler's own :meth:`command`: the fused fuzzy kernel
-    (shared parameters), the kernel on scaled inputs with unit parameters then
-    K_min + (K_max - K_min) r (per-row parameters, ``FuzzyGainScheduler._row_gains``), or the
-    ramp (``RampScheduler.gains``); then a_cmd = a_d + Kv e' + Kp e. Returns -1, or
-    4 * (flat index) + status on a non-finite error.
+
+@njit(cache=True, error_model="numpy")
+def block_args(F, I, k, e, ed, adf, o):
+    """Block k of a packed schedule on flat e, ed, adf (N,), o (3 N,) = a_cmd, Kp, Kv.
+
+    Returns (fuzzy, Fp, Ip, Fv, Iv, P, n, sp, sv, e_k, ed_k, ad_k, o_k): with ``fuzzy`` the
+    caller runs the fused fuzzy kernel ``command_with`` on them (one call site for every
+    block and for a shared scheduler: the kernel is compiled once), then :func:`block_end`.
+    A ramp block is evaluated here (``RampScheduler.gains``) and returns fuzzy = False.
+    Per-row fuzzy parameters: e_k, ed_k are the inputs scaled by the row's G1, G2 and the
+    kernel runs on unit parameters (``FuzzyGainScheduler._row_gains``).
     """
     N = e.size
-    a = o[:N]
     Kp = o[N : 2 * N]
     Kv = o[2 * N :]
-    nb = I[0]
     n = I[1]
-    for k in range(nb):
-        h = 2 + _HEAD * k
-        kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+    h = 2 + _HEAD * k
+    kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+    Fb = F[I[h + 3] : I[h + 4]]
+    Ib = I[I[h + 5] : I[h + 6]]
+    m = t - s
+    w = np.empty(5 * m)  # the block's inputs (per row) and the kernel's output
+    ok = w[2 * m :]
+    if kind == BLOCK_RAMP:  # parameters per row (rows * n each) or shared (n each)
+        L = Fb.size // 6
+        for x in range(m):
+            y = x if L == m else x % n
+            r = Fb[y] * abs(e[s + x])
+            r = 1.0 if r > 1.0 else r  # np.minimum(1, r), NaN kept
+            lo = Fb[2 * L + y]
+            Kp[s + x] = lo + (Fb[3 * L + y] - lo) * r
+            r = Fb[L + y] * abs(ed[s + x])
+            r = 1.0 if r > 1.0 else r
+            lo = Fb[4 * L + y]
+            Kv[s + x] = lo + (Fb[5 * L + y] - lo) * r
+        z = F[:0]
+        zi = I[:0]
+        z0 = np.empty(0)  # no scratch (writable, as scratch()'s)
+        sp = (z0, z0, z0, z0, z0)
+        return False, z, zi, z, zi, z, n, sp, sp, e[s:t], ed[s:t], adf[s:t], ok
+    if kind == BLOCK_FUSED:
+        Fp, Ip, Fv, Iv, P, nj = _unpack(Fb, Ib)
+        return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), e[s:t], ed[s:t], adf[s:t], ok
+    # BLOCK_FUZZY_ROWS
+    c = Fb.size - 6 * m
+    Fp, Ip, Fv, Iv, P, nj = _unpack(Fb[:c], Ib)
+    R = Fb[c:]
+    es = w[:m]
+    ds = w[m : 2 * m]
+    for x in range(m):
+        es[x] = R[x] * e[s + x]
+        ds[x] = R[m + x] * ed[s + x]
+    return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), es, ds, adf[s:t], ok
+
+
+@njit(cache=True, error_model="numpy")
+def block_end(F, I, k, ok, o):
+    """Write the gains of fuzzy block k from the kernel's output ok (3 m,) into o (3 N,)."""
+    N = o.size // 3
+    n = I[1]
+    h = 2 + _HEAD * k
+    kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+    m = t - s
+    if kind == BLOCK_FUSED:
+        for x in range(m):
+            o[N + s + x] = ok[m + x]
+            o[2 * N + s + x] = ok[2 * m + x]
+    elif kind == BLOCK_FUZZY_ROWS:  # K = K_min + (K_max - K_min) r
         Fb = F[I[h + 3] : I[h + 4]]
-        Ib = I[I[h + 5] : I[h + 6]]
-        m = t - s
-        if kind == BLOCK_FUSED:
-            Fp, Ip, Fv, Iv, P, nj = _unpack(Fb, Ib)
-            st, i = _schedule_range(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, s, t)
-            if st != 0:
-                return 4 * i + st
-        elif kind == BLOCK_FUZZY_ROWS:
-            c = Fb.size - 6 * m
-            Fp, Ip, Fv, Iv, P, nj = _unpack(Fb[:c], Ib)
-            R = Fb[c:]
-            es = np.empty(m)
-            ds = np.empty(m)
-            for x in range(m):
-                es[x] = R[x] * e[s + x]
-                ds[x] = R[m + x] * ed[s + x]
-            rp = np.empty(m)
-            rv = np.empty(m)
-            st, i = _schedule_range(Fp, Ip, Fv, Iv, es, ds, P, n, rp, rv, 0, m)
-            if st != 0:
-                return 4 * (s + i) + st
-            for x in range(m):
-                lo = R[2 * m + x]
-                Kp[s + x] = lo + (R[3 * m + x] - lo) * rp[x]
-                lo = R[4 * m + x]
-                Kv[s + x] = lo + (R[5 * m + x] - lo) * rv[x]
-        else:  # BLOCK_RAMP: parameters per row (rows * n each) or shared (n each)
-            L = Fb.size // 6
-            for x in range(m):
-                y = x if L == m else x % n
-                r = Fb[y] * abs(e[s + x])
-                r = 1.0 if r > 1.0 else r  # np.minimum(1, r), NaN kept
-                lo = Fb[2 * L + y]
-                Kp[s + x] = lo + (Fb[3 * L + y] - lo) * r
-                r = Fb[L + y] * abs(ed[s + x])
-                r = 1.0 if r > 1.0 else r
-                lo = Fb[4 * L + y]
-                Kv[s + x] = lo + (Fb[5 * L + y] - lo) * r
+        R = Fb[Fb.size - 6 * m :]
+        for x in range(m):
+            lo = R[2 * m + x]
+            o[N + s + x] = lo + (R[3 * m + x] - lo) * ok[m + x]
+            lo = R[4 * m + x]
+            o[2 * N + s + x] = lo + (R[5 * m + x] - lo) * ok[2 * m + x]
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_accel(e, ed, adf, o):
+    """a_cmd = a_d + Kv e' + Kp e (the CTC command of every block) into o[:N]."""
+    N = e.size
     for j in range(N):
-        a[j] = adf[j] + Kv[j] * ed[j] + Kp[j] * e[j]
-    return -1
+        o[j] = adf[j] + o[2 * N + j] * ed[j] + o[N + j] * e[j]

@@ -38,7 +38,15 @@ from numba import njit
 
 from ..contracts import LAW_CTC
 from ..control.controllers import pd_command_into
-from ..control.scheduler_kernels import blocks_command, command_parts, command_with, pack_blocks
+from ..control.scheduler_kernels import (
+    block_args,
+    block_end,
+    blocks_accel,
+    command_parts,
+    command_with,
+    n_blocks,
+    pack_blocks,
+)
 from ..model import native
 from ..model.friction import sign_friction_into
 from .integrators import euler_step, inside
@@ -57,7 +65,7 @@ class CompiledPlan:
     kind: int
     scheduled: int  # 0 fixed gains, 1 the fused fuzzy kernel, 2 the scheduler's blocks
     fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when
-    # fixed), then the packed blocks (F, I) of blocks_command (placeholders unless blocks)
+    # fixed), then the packed blocks (F, I) of block_args (placeholders unless blocks)
     Kp: np.ndarray  # (R, n) fixed gains
     Kv: np.ndarray
     friction_compensation: bool
@@ -85,7 +93,7 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
     B, n = (int(x) for x in loop.q0.shape)
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
     parts = _placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy)
-    blocks: tuple = (np.zeros(1), np.zeros(1, np.int64))
+    blocks: tuple = _placeholder_blocks()
     if law.fuzzy is None and law.blocks is not None:
         packed = pack_blocks(law.blocks, B, n)
         if isinstance(packed, str):
@@ -104,6 +112,14 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         plant=plant_rows,
         fns=np.array([ctrl_rows.rnea_fn, plant_rows.aba_fn], dtype=np.int64),
     )
+
+
+def _placeholder_blocks() -> tuple:
+    """Read-only arrays of the types of :func:`pack_blocks` (no blocks)."""
+    f, i = np.zeros(1), np.zeros(1, np.int64)
+    f.setflags(write=False)
+    i.setflags(write=False)
+    return f, i
 
 
 def _placeholder_parts() -> tuple:
@@ -161,12 +177,33 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
                 for j in range(n):
                     e[b, j] = qd[b, j] - qm[b, j]
                     ed[b, j] = vd[b, j] - vm[b, j]
-            Fp, Ip, Fv, Iv, P, nj, sp, sv, sF, sI = fz
-            if scheduled == 1:
-                if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, fl[0], fl[1], fl[2], fl[3]) >= 0:
-                    return LAW_ERROR
-            elif blocks_command(sF, sI, fl[0], fl[1], fl[2], fl[3]) >= 0:
-                return LAW_ERROR
+            sF, sI = fz[8], fz[9]
+            blocks = scheduled == 2  # the scheduler's blocks (scheduler_kernels.block_args)
+            for blk in range(n_blocks(sI) if blocks else 1):
+                if blocks:
+                    fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(
+                        sF, sI, blk, fl[0], fl[1], fl[2], fl[3]
+                    )
+                else:
+                    Fp, Ip, Fv, Iv, P, nj, sp, sv = (
+                        fz[0],
+                        fz[1],
+                        fz[2],
+                        fz[3],
+                        fz[4],
+                        fz[5],
+                        fz[6],
+                        fz[7],
+                    )
+                    fuzzy, xe, xd, xa, xo = True, fl[0], fl[1], fl[2], fl[3]
+                # one call site of the fused kernel for every block: compiled once
+                if fuzzy:
+                    if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo) >= 0:
+                        return LAW_ERROR
+                    if blocks:
+                        block_end(sF, sI, blk, xo, fl[3])
+            if blocks:
+                blocks_accel(fl[0], fl[1], fl[2], fl[3])
         else:
             pd_command_into(qm, vm, qd, vd, ad, Kp_fix, Kv_fix, a_cmd)
             for b in range(B):
