@@ -29,7 +29,6 @@ import pytest
 import puma_fuzzy as pf
 from puma_fuzzy.contracts import GainScheduler
 from puma_fuzzy.control.controllers import ComputedTorqueController, PDGravityController
-from puma_fuzzy.control.scheduler import G1_DEFAULT
 from puma_fuzzy.errors import ConfigurationError, DivergenceError
 from puma_fuzzy.results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted
 from puma_fuzzy.results.metrics import (
@@ -742,8 +741,6 @@ STACKED = "controller model: method='{}' asks for the stacked Pinocchio models"
 def _not_compiled(case, puma):
     """(controller, run options, the reason meta["engine"] gives) of a run left to Python."""
     ctc = pf.classical_ctc(puma)
-    if case == "sensor":
-        return ctc, dict(sensor=pf.Sensor(counts_per_rev=4096)), "no sensor model (sensor=...)"
     if case == "user_controller":
         return DampedSliding(puma), {}, f"DampedSliding {NO_LAW}"
     if case == "user_scheduler":
@@ -753,9 +750,6 @@ def _not_compiled(case, puma):
         return ctc, dict(kp_scale=np.linspace(0.8, 1.2, B)), CTC_NO_LAW
     if case == "kv_scale_fuzzy":
         return pf.fuzzy_ctc(puma), dict(kv_scale=1.1), CTC_NO_LAW
-    if case == "per_row_scheduler":
-        G1 = np.full((B, 3), G1_DEFAULT) * np.linspace(0.8, 1.2, B)[:, None]  # 1/rad
-        return pf.fuzzy_ctc(puma, scheduler=pf.paper_scheduler(G1=G1)), {}, CTC_NO_LAW
     if case in ("serial", "openmp"):
         return ctc, dict(method=case), STACKED.format(case)
     if case == "tanh":
@@ -766,8 +760,8 @@ def _not_compiled(case, puma):
 
 @pytest.mark.parametrize(
     "case",
-    ["sensor", "user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
-     "per_row_scheduler", "serial", "openmp", "tanh"],
+    ["user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
+     "serial", "openmp", "tanh"],
 )  # fmt: skip
 def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, plants, case):
     ctrl, kw, why = _not_compiled(case, puma)
@@ -781,10 +775,10 @@ def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, p
 
 
 def test_the_refusal_reaches_the_caller_from_forked_workers(puma, plants):
-    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no sensor model"):
+    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no compiled law"):
         pf.simulate_batch(
             plants, pf.classical_ctc(puma), "paper", 0.05, DT,
-            sensor=pf.Sensor(counts_per_rev=4096), workers=2, engine="compiled", **QUIET,
+            kp_scale=np.linspace(0.8, 1.2, B), workers=2, engine="compiled", **QUIET,
         )  # fmt: skip
 
 

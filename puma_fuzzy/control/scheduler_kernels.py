@@ -218,3 +218,132 @@ def schedule_parallel(Fa, Ia, e, edot, out, n_chunks):
         if status[c] != 0:
             return 4 * where[c] + status[c]
     return -1
+
+
+# ---- compiled schedules in blocks of rows ----------------------------------------------
+# A schedule handed to the compiled step as blocks (GainScheduler.compiled_blocks): each
+# block's kind names the kernel below, its floats and ints are the scheduler's own layout.
+BLOCK_FUSED = 0  # a FuzzyGainScheduler with shared parameters: (Fa, Ia) of command_serial
+BLOCK_FUZZY_ROWS = 1  # per-row parameters: Fa (unit P) | G1, G2, Kp_min, Kp_max, Kv_min, Kv_max
+BLOCK_RAMP = 2  # RampScheduler: G1, G2, Kp_min, Kp_max, Kv_min, Kv_max, each rows * n or n
+_HEAD = 7  # ints per block: kind, row lo, row hi, float lo, float hi, int lo, int hi
+
+
+def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] | str:
+    """Pack blocks (kind, rows, floats, ints) of B rows into (F, I) for :func:`block_args`.
+
+    Returns the reason (a string) when the blocks do not cover B rows.
+    """
+    head = [len(blocks), n]
+    fl: list[np.ndarray] = []
+    il: list[np.ndarray] = []
+    f0 = 0
+    i0 = 2 + _HEAD * len(blocks)
+    row = 0
+    for kind, rows, F, I in blocks:
+        rows = B if rows is None else int(rows)
+        F = np.asarray(F, dtype=np.float64).ravel()
+        I = np.asarray(I, dtype=np.int64).ravel()
+        head += [int(kind), row, row + rows, f0, f0 + F.size, i0, i0 + I.size]
+        fl.append(F)
+        il.append(I)
+        f0 += F.size
+        i0 += I.size
+        row += rows
+    if row != B:
+        return f"the scheduler's blocks cover {row} rows, the run has {B}"
+    Fo = np.ascontiguousarray(np.concatenate([np.zeros(0), *fl]))
+    Io = np.ascontiguousarray(np.concatenate([np.asarray(head, dtype=np.int64), *il]))
+    Fo.setflags(write=False)  # read-only: the types of a scheduler's own packed arrays
+    Io.setflags(write=False)
+    return Fo, Io
+
+
+@njit(cache=True, error_model="numpy")
+def n_blocks(I):
+    """Return the number of blocks of a packed schedule."""
+    return I[0]
+
+
+@njit(cache=True, error_model="numpy")
+def block_args(F, I, k, e, ed, adf, o):
+    """Block k of a packed schedule on flat e, ed, adf (N,), o (3 N,) = a_cmd, Kp, Kv.
+
+    Returns (fuzzy, Fp, Ip, Fv, Iv, P, n, sp, sv, e_k, ed_k, ad_k, o_k): with ``fuzzy`` the
+    caller runs the fused fuzzy kernel ``command_with`` on them (one call site for every
+    block and for a shared scheduler: the kernel is compiled once), then :func:`block_end`.
+    A ramp block is evaluated here (``RampScheduler.gains``) and returns fuzzy = False.
+    Per-row fuzzy parameters: e_k, ed_k are the inputs scaled by the row's G1, G2 and the
+    kernel runs on unit parameters (``FuzzyGainScheduler._row_gains``).
+    """
+    N = e.size
+    Kp = o[N : 2 * N]
+    Kv = o[2 * N :]
+    n = I[1]
+    h = 2 + _HEAD * k
+    kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+    Fb = F[I[h + 3] : I[h + 4]]
+    Ib = I[I[h + 5] : I[h + 6]]
+    m = t - s
+    w = np.empty(5 * m)  # the block's inputs (per row) and the kernel's output
+    ok = w[2 * m :]
+    if kind == BLOCK_RAMP:  # parameters per row (rows * n each) or shared (n each)
+        L = Fb.size // 6
+        for x in range(m):
+            y = x if L == m else x % n
+            r = Fb[y] * abs(e[s + x])
+            r = 1.0 if r > 1.0 else r  # np.minimum(1, r), NaN kept
+            lo = Fb[2 * L + y]
+            Kp[s + x] = lo + (Fb[3 * L + y] - lo) * r
+            r = Fb[L + y] * abs(ed[s + x])
+            r = 1.0 if r > 1.0 else r
+            lo = Fb[4 * L + y]
+            Kv[s + x] = lo + (Fb[5 * L + y] - lo) * r
+        z = F[:0]
+        zi = I[:0]
+        z0 = np.empty(0)  # no scratch (writable, as scratch()'s)
+        sp = (z0, z0, z0, z0, z0)
+        return False, z, zi, z, zi, z, n, sp, sp, e[s:t], ed[s:t], adf[s:t], ok
+    if kind == BLOCK_FUSED:
+        Fp, Ip, Fv, Iv, P, nj = _unpack(Fb, Ib)
+        return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), e[s:t], ed[s:t], adf[s:t], ok
+    # BLOCK_FUZZY_ROWS
+    c = Fb.size - 6 * m
+    Fp, Ip, Fv, Iv, P, nj = _unpack(Fb[:c], Ib)
+    R = Fb[c:]
+    es = w[:m]
+    ds = w[m : 2 * m]
+    for x in range(m):
+        es[x] = R[x] * e[s + x]
+        ds[x] = R[m + x] * ed[s + x]
+    return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), es, ds, adf[s:t], ok
+
+
+@njit(cache=True, error_model="numpy")
+def block_end(F, I, k, ok, o):
+    """Write the gains of fuzzy block k from the kernel's output ok (3 m,) into o (3 N,)."""
+    N = o.size // 3
+    n = I[1]
+    h = 2 + _HEAD * k
+    kind, s, t = I[h], I[h + 1] * n, I[h + 2] * n
+    m = t - s
+    if kind == BLOCK_FUSED:
+        for x in range(m):
+            o[N + s + x] = ok[m + x]
+            o[2 * N + s + x] = ok[2 * m + x]
+    elif kind == BLOCK_FUZZY_ROWS:  # K = K_min + (K_max - K_min) r
+        Fb = F[I[h + 3] : I[h + 4]]
+        R = Fb[Fb.size - 6 * m :]
+        for x in range(m):
+            lo = R[2 * m + x]
+            o[N + s + x] = lo + (R[3 * m + x] - lo) * ok[m + x]
+            lo = R[4 * m + x]
+            o[2 * N + s + x] = lo + (R[5 * m + x] - lo) * ok[2 * m + x]
+
+
+@njit(cache=True, error_model="numpy")
+def blocks_accel(e, ed, adf, o):
+    """a_cmd = a_d + Kv e' + Kp e (the CTC command of every block) into o[:N]."""
+    N = e.size
+    for j in range(N):
+        o[j] = adf[j] + o[2 * N + j] * ed[j] + o[N + j] * e[j]

@@ -5,7 +5,8 @@ The Python loop of :mod:`~puma_fuzzy.sim.core` makes about ten Python-level call
 kernel), about 1 us each. This module runs the same step in one numba kernel, with
 Pinocchio's RNEA and ABA called through its C++ API (:mod:`~puma_fuzzy.model.native`):
 
-1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` and the
+1. at a control update (every ``hold`` steps), the measurement ``q + dq, v + dv`` (through
+   the sensor, if any) and the
    controller's compiled law (:class:`~puma_fuzzy.contracts.CompiledLaw`): the same numba
    kernels the Python controllers call (``command_with`` for the fuzzy gains and
    ``a_cmd``, ``pd_command_into`` for fixed gains), then RNEA on the controller's model and its
@@ -20,9 +21,11 @@ Ctrl-C stay in :func:`~puma_fuzzy.sim.core.run_loop`), when the divergence test 
 Python loop decides: raise or freeze), and when it has used the noise drawn for it. The
 numbers are those of the Python loop to rounding (bitwise for one plant; tested).
 
-It applies without a sensor, for controllers that give a compiled law and models the native
-library can hold; :func:`plan` says why it does not apply otherwise,
-and the Python loop runs.
+A sensor (:class:`~puma_fuzzy.sim.measurement.SensorState`) runs in the kernel at each control
+update (noise, encoder, velocity estimate, filter: the Python loop's ``_measure``; then the
+one-period delay of the torque and gains), its state in arrays the caller keeps between
+chunks. It applies for controllers that give a compiled law and models the native library can
+hold; :func:`plan` says why it does not apply otherwise, and the Python loop runs.
 """
 
 from __future__ import annotations
@@ -35,10 +38,19 @@ from numba import njit
 
 from ..contracts import LAW_CTC
 from ..control.controllers import pd_command_into
-from ..control.scheduler_kernels import command_parts, command_with
+from ..control.scheduler_kernels import (
+    block_args,
+    block_end,
+    blocks_accel,
+    command_parts,
+    command_with,
+    n_blocks,
+    pack_blocks,
+)
 from ..model import native
 from ..model.friction import sign_friction_into
 from .integrators import euler_step, inside
+from .measurement import _measure
 
 __all__ = ["CompiledPlan", "advance", "plan"]
 
@@ -51,8 +63,9 @@ class CompiledPlan:
     """What the kernel needs besides the loop's own arrays (built in the running process)."""
 
     kind: int
-    scheduled: bool
-    fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when fixed)
+    scheduled: int  # 0 fixed gains, 1 the fused fuzzy kernel, 2 the scheduler's blocks
+    fuzzy: tuple  # command_parts of the scheduler (placeholders of the same types when
+    # fixed), then the packed blocks (F, I) of block_args (placeholders unless blocks)
     Kp: np.ndarray  # (R, n) fixed gains
     Kv: np.ndarray
     friction_compensation: bool
@@ -68,8 +81,6 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         return "engine='python'"
     if native.disabled():
         return native.status()
-    if loop.sensor is not None:
-        return "the compiled step has no sensor model (sensor=...)"
     law = loop.controller.compiled_law()
     if law is None:
         return f"{type(loop.controller).__name__} gives no compiled law (the Python loop runs it)"
@@ -79,12 +90,20 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
     plant_rows = loop.plant.native_rows()
     if isinstance(plant_rows, str):
         return f"plant: {plant_rows}"
-    n = int(loop.q0.shape[1])
+    B, n = (int(x) for x in loop.q0.shape)
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
+    parts = _placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy)
+    blocks: tuple = _placeholder_blocks()
+    if law.fuzzy is None and law.blocks is not None:
+        packed = pack_blocks(law.blocks, B, n)
+        if isinstance(packed, str):
+            return f"{type(loop.controller).__name__}: {packed}"
+        blocks = packed
+    scheduled = 1 if law.fuzzy is not None else (2 if law.blocks is not None else 0)
     return CompiledPlan(
         kind=law.kind,
-        scheduled=law.fuzzy is not None,
-        fuzzy=_placeholder_parts() if law.fuzzy is None else command_parts(*law.fuzzy),
+        scheduled=scheduled,
+        fuzzy=(*parts, *blocks),
         Kp=np.ascontiguousarray(np.asarray(law.Kp, float).reshape(-1, n)),
         Kv=np.ascontiguousarray(np.asarray(law.Kv, float).reshape(-1, n)),
         friction_compensation=law.friction_compensation,
@@ -93,6 +112,14 @@ def plan(loop: Any, engine: str) -> CompiledPlan | str:
         plant=plant_rows,
         fns=np.array([ctrl_rows.rnea_fn, plant_rows.aba_fn], dtype=np.int64),
     )
+
+
+def _placeholder_blocks() -> tuple:
+    """Read-only arrays of the types of :func:`pack_blocks` (no blocks)."""
+    f, i = np.zeros(1), np.zeros(1, np.int64)
+    f.setflags(write=False)
+    i.setflags(write=False)
+    return f, i
 
 
 def _placeholder_parts() -> tuple:
@@ -150,9 +177,33 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
                 for j in range(n):
                     e[b, j] = qd[b, j] - qm[b, j]
                     ed[b, j] = vd[b, j] - vm[b, j]
-            Fp, Ip, Fv, Iv, P, nj, sp, sv = fz
-            if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, fl[0], fl[1], fl[2], fl[3]) >= 0:
-                return LAW_ERROR
+            sF, sI = fz[8], fz[9]
+            blocks = scheduled == 2  # the scheduler's blocks (scheduler_kernels.block_args)
+            for blk in range(n_blocks(sI) if blocks else 1):
+                if blocks:
+                    fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(
+                        sF, sI, blk, fl[0], fl[1], fl[2], fl[3]
+                    )
+                else:
+                    Fp, Ip, Fv, Iv, P, nj, sp, sv = (
+                        fz[0],
+                        fz[1],
+                        fz[2],
+                        fz[3],
+                        fz[4],
+                        fz[5],
+                        fz[6],
+                        fz[7],
+                    )
+                    fuzzy, xe, xd, xa, xo = True, fl[0], fl[1], fl[2], fl[3]
+                # one call site of the fused kernel for every block: compiled once
+                if fuzzy:
+                    if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo) >= 0:
+                        return LAW_ERROR
+                    if blocks:
+                        block_end(sF, sI, blk, xo, fl[3])
+            if blocks:
+                blocks_accel(fl[0], fl[1], fl[2], fl[3])
         else:
             pd_command_into(qm, vm, qd, vd, ad, Kp_fix, Kv_fix, a_cmd)
             for b in range(B):
@@ -183,13 +234,14 @@ def _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles
 @njit(cache=True)
 def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D, disturbed,
                 kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns, c_handles, c_fv,
-                c_fc, p_handles, p_fv, p_fc, world, w, ref, stage, x):  # fmt: skip
+                c_fc, p_handles, p_fv, p_fc, world, w, ref, stage, x, r):  # fmt: skip
     """Stages 2-4 of classical RK4 from (q, v, a) of the step, the Python loop's operations.
 
     Stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the sums
     v + 2 v2 + 2 v3 + v4 and a + 2 a2 + 2 a3 + a4 end in stage[3], stage[4]. With continuous
     control the law runs at every stage (on the noise held since the step), else the step's
-    torque is held. Returns CHUNK_END, or the law's status.
+    torque is held. r > 0: the sensor's encoder resolution (the stages' measured position is
+    quantised). Returns CHUNK_END, or the law's status.
     """
     B, n = q.shape
     qs, vs, as_, sum_v, sum_a, tau_s, qm, vm = (
@@ -218,6 +270,10 @@ def _rk4_stages(i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad
             else:
                 qm[:] = qs
                 vm[:] = vs
+            if r > 0.0:  # a sensor's encoder (SensorState.quantise): nothing sampled here
+                for b in range(B):
+                    for j in range(n):
+                        qm[b, j] = r * np.floor(qm[b, j] / r)
             _rows_into(Qd, g, ref[0])
             _rows_into(Vd, g, ref[1])
             _rows_into(Ad, g, ref[2])
@@ -258,20 +314,32 @@ def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - comp
 def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             kind, scheduled, fz, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
             c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, rk4, continuous,
-            q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen):  # fmt: skip
-    """Run steps from st = [k, row, noise cursor, euler first, any frozen] until a stop.
+            q, v, a, tau, w, qn, vn, bq, bv, ba, btau, bkp, bkv, frozen,
+            sensed, s_r, s_diff, s_alpha, s_Ts, s_delay, s_v0, sens):  # fmt: skip
+    """Run steps from st = [k, row, noise cursor, euler first, any frozen, sensor first].
 
     Returns CHUNK_END (row C or step N written; the Euler step of k is still to do),
     NOT_FINITE_OR_LIMIT (qn, vn of step k failed the test; nothing applied), NEED_NOISE (the
     drawn noise is used up; call again with more) or LAW_ERROR. ``st`` is updated in place.
     w (7, B, n): the law's work arrays, kept between calls (w[1], w[2]: the gains held).
+
+    With ``sensed`` the measurement is a sensor's (:class:`~.measurement.SensorState`, its
+    kernel ``_measure``): encoder resolution s_r (> 0, else none), velocity by difference
+    (s_diff, first sample s_v0) or the sensor's, filter s_alpha (>= 0, else none), period
+    s_Ts, and with s_delay the torque and gains applied are the previous update's (the first
+    update's at the first). sens (7, B, n), kept between calls: the previous measured
+    position, the filter state, the pending torque, Kp, Kv, the applied Kp, Kv; st[5] is 1
+    until the first update.
     """
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     B, n = q.shape
+    tc = np.empty((B, n))  # with a delay, the torque computed at this update
+    law_tau = tc if s_delay else tau
+    r_stage = s_r if sensed else -1.0  # the RK4 stages' encoder
     ref = np.empty((3, B, n))  # q_d, v_d, a_d of the step, one row per plant
     meas = np.empty((2, B, n))  # the measured q, v
     x = np.empty((B, n))
-    Kp, Kv = w[1], w[2]
+    Kp, Kv = (sens[5], sens[6]) if s_delay else (w[1], w[2])  # the gains logged
     NB = B * n
     fl = (w[3].reshape(NB), w[4].reshape(NB), ref[2].reshape(NB), w[:3].reshape(3 * NB))
     one = D.shape[1] == 1
@@ -297,15 +365,33 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
                 else:
                     meas[0] = q
                     meas[1] = v
+                first = st[5] == 1
+                if sensed:
+                    qm, vm = _measure(meas[0], meas[1], s_r, s_diff, s_alpha, s_Ts, first, s_v0,
+                                      sens[0], sens[1])  # fmt: skip
+                    meas[0] = qm
+                    meas[1] = vm
+                st[5] = 0
                 _rows_into(Qd, i, ref[0])
                 _rows_into(Vd, i, ref[1])
                 _rows_into(Ad, i, ref[2])
                 status = _law(kind, scheduled, fz, fl, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
                               c_handles, c_fv, c_fc, meas[0], meas[1], ref[0], ref[1], ref[2],
-                              tau, w)  # fmt: skip
+                              law_tau, w)  # fmt: skip
                 if status != CHUNK_END:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return status
+                if s_delay:  # SensorState.apply: the previous update's torque and gains
+                    if first:
+                        sens[2] = tc
+                        sens[3] = w[1]
+                        sens[4] = w[2]
+                    tau[:] = sens[2]
+                    sens[5] = sens[3]
+                    sens[6] = sens[4]
+                    sens[2] = tc
+                    sens[3] = w[1]
+                    sens[4] = w[2]
             if disturbed:
                 for b in range(B):
                     for j in range(n):
@@ -329,7 +415,7 @@ def advance(st, N, C, hold, dt, lim, Qd, Vd, Ad, D, disturbed, noisy, Nq, Nv,
             status = _rk4_stages(
                 i, dt, q, v, a, tau, continuous, noisy, Nq, Nv, last, Qd, Vd, Ad, D,
                 disturbed, kind, scheduled, fz, fl2, Kp_fix, Kv_fix, fcomp, tau_lim, fns,
-                c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, w2, ref2, stage, x,
+                c_handles, c_fv, c_fc, p_handles, p_fv, p_fc, world, w2, ref2, stage, x, r_stage,
             )  # fmt: skip
             if status != CHUNK_END:
                 st[0], st[1], st[2], st[3] = k, row, cur, 1
