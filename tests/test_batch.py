@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -535,9 +536,17 @@ def test_interrupt_keeps_what_was_computed(puma, plants, mode):
     assert np.isfinite(part.metrics["iae"]).all()
 
 
+class SlowCTC(pf.control.controllers.ComputedTorqueController):
+    """The classical CTC made 0.2 ms slower a step: a run whose length no machine shortens."""
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        time.sleep(2e-4)
+        return super().torque(t, q, v, q_d, v_d, a_d)
+
+
 def test_ctrl_c_stops_forked_workers(puma, plants):
     """SIGINT to the parent: workers stop at a chunk boundary, the result keeps their work."""
-    ctrl = fuzzy_ctc(puma)
+    ctrl = SlowCTC(puma)  # 60 s of 1 ms steps: at least 12 s of work per worker
     timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:

@@ -8,6 +8,7 @@ equal :func:`~puma_fuzzy.compute_metrics` recomputed from its own logs.
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -66,6 +67,14 @@ def _inject(monkeypatch: pytest.MonkeyPatch, stage: str, at_call: int) -> dict[s
     monkeypatch.setattr(core, "MetricsAccumulator", Faulty)
     monkeypatch.setattr(core, "_copy_logs", faulty_copy)
     return state
+
+
+class SlowFuzzyCTC(pf.control.controllers.ComputedTorqueController):
+    """The fuzzy CTC made 0.2 ms slower a step: a run whose length no machine shortens."""
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        time.sleep(2e-4)
+        return super().torque(t, q, v, q_d, v_d, a_d)
 
 
 def _check_against_own_logs(part: pf.BatchResult) -> None:
@@ -135,9 +144,9 @@ def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
             warnings.simplefilter("ignore", RuntimeWarning)
             part = pf.simulate_batch(
                 plants,
-                pf.fuzzy_ctc(puma),
+                SlowFuzzyCTC(puma, scheduler=pf.paper_scheduler()),
                 "paper",
-                100.0,  # s: several seconds of work, so that the SIGINT lands inside the run
+                100.0,  # s: at least 20 s of work (SlowFuzzyCTC), so the SIGINT lands inside
                 DT,
                 workers=2,
                 engine="python",
