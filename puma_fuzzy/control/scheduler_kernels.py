@@ -36,6 +36,16 @@ def _gain(u, kmin, kmax, mapping, lo, hi):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _scaled_inputs(P, n, j, e, d):
+    """Return (sat(G1_j e), sat(G2_j e')) of joint j, the systems' inputs in [-1, 1]."""
+    a = P[j] * e
+    xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+    a = P[n + j] * d
+    xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+    return xe, xd
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _system_output(F, I, inputs, tabulated, xe, xd, x, mu, W, cand, agg):
     """Return (u, status) of one gain's system at (xe, xd); inputs: 0 e, 1 edot, 2 both."""
     if inputs == 0:
@@ -80,10 +90,7 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
         d = df[i]
         if not (math.isfinite(e) and math.isfinite(d)):
             return 1, i
-        a = P[j] * e
-        xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
-        a = P[n + j] * d
-        xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+        xe, xd = _scaled_inputs(P, n, j, e, d)
         u, st = _system_output(Fp, Ip, kp_in, tp, xe, xd, xp_, mup, Wp, candp, aggp)
         if st != 0:
             return st, i
@@ -114,10 +121,7 @@ def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
         d = df[i]
         if not (math.isfinite(e) and math.isfinite(d)):
             return 1, i
-        a = P[j] * e
-        xe = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
-        a = P[n + j] * d
-        xd = -1.0 if a < -1.0 else (1.0 if a > 1.0 else a)
+        xe, xd = _scaled_inputs(P, n, j, e, d)
         u, st = table_value(Fp, Ip, xe if kp_e else xd)
         if st != 0:
             return st, i
