@@ -558,13 +558,11 @@ def build(*, force: bool = False, quiet: bool = True) -> Path:
     from .puma import load_puma
 
     robot = load_puma()
-    text = structure_text(robot.model)
-    _LOADED.pop(_key(robot.model), None)
-    _FAILED.pop(_key(robot.model), None)
-    base, cc = _library_keys(text)
-    lib = cache.find("dyn", base, cc, ".so")
-    if force or cache.damage(lib) is not None:
-        _build_library(lib, text, "the Puma 600", force=force or lib.exists())
+    key = _key(robot.model)
+    _LOADED.pop(key, None)
+    _FAILED.pop(key, None)
+    if force:  # else dynamics_for builds it when it is missing or damaged
+        _build_library(library_path(robot.model), structure_text(robot.model), "the Puma 600", True)
     dynamics_for(robot.model, name="the Puma 600")
     if not quiet:
         cache.say(status())
