@@ -108,6 +108,12 @@ def frame_at(page, time_s: float, name: str) -> np.ndarray:
     """Pause the timeline at ``time_s`` (scene s), render, screenshot -> (H, W, 3) uint8."""
     from PIL import Image
 
+    # the page's player starts the clip once it has hooked meshcat's animation (its state
+    # leaves "none"): pausing before that would be undone by its autoplay
+    page.wait_for_function(
+        "() => !window.puma_fuzzy_player || window.puma_fuzzy_player.state !== 'none'",
+        timeout=10_000,
+    )
     page.evaluate(
         """t => new Promise(done => {
             viewer.animator.pause();
