@@ -21,7 +21,6 @@ schedulers, plants and noise streams with it, together with the states.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -29,10 +28,7 @@ import numpy as np
 from .errors import ConfigurationError
 
 __all__ = [
-    "LAW_CTC",
-    "LAW_PD_GRAVITY",
     "ScheduleBlock",
-    "CompiledLaw",
     "Controller",
     "Disturbance",
     "Dynamics",
@@ -77,41 +73,11 @@ class Dynamics(Protocol):
         ...
 
 
-LAW_CTC = 0  # tau = M (a_d + Kv e' + Kp e) + C v + G [+ F]
-LAW_PD_GRAVITY = 1  # tau = Kp e + Kv e' + G [+ F]
-
 #: A block of a compiled gain schedule (:meth:`GainScheduler.compiled_blocks`): (kind, rows,
 #: floats, ints). ``kind`` names the kernel of :func:`~puma_fuzzy.control.scheduler_kernels.
 #: block_args` that evaluates it (the schedulers own the kinds and their layouts);
 #: ``rows`` is the block's row count, or None for every row of the run.
 ScheduleBlock = tuple[int, "int | None", np.ndarray, np.ndarray]
-
-
-@dataclass(frozen=True, eq=False)
-class CompiledLaw:
-    """A built-in control law as numbers, for the compiled step (:mod:`.sim.compiled_step`).
-
-    The compiled step evaluates it with the same numba kernels the controller's
-    :meth:`~Controller.torque` calls, and RNEA from Pinocchio's C++ API.
-
-    Attributes:
-        kind: :data:`LAW_CTC` or :data:`LAW_PD_GRAVITY`.
-        Kp, Kv: fixed gains, (n,) or (B, n) (ignored when ``fuzzy`` is given).
-        fuzzy: the packed arrays (Fa, Ia) of a fuzzy scheduler's fused kernel, or None.
-        blocks: the scheduler's compiled blocks (:meth:`GainScheduler.compiled_blocks`) when
-            ``fuzzy`` is None and the gains are scheduled, else None.
-        friction_compensation: add the controller model's F(v).
-        tau_limit: (n,) N m, or None.
-
-    """
-
-    kind: int
-    Kp: np.ndarray
-    Kv: np.ndarray
-    fuzzy: tuple[np.ndarray, np.ndarray] | None
-    friction_compensation: bool
-    tau_limit: np.ndarray | None
-    blocks: list[ScheduleBlock] | None = None
 
 
 class GainScheduler:
@@ -147,6 +113,28 @@ class GainScheduler:
         None (the default): the compiled step does not apply and the Python loop runs.
         """
         return None
+
+    def gain_stage(self, n_rows: int) -> tuple[Any, np.ndarray, np.ndarray] | None:
+        """Return the schedule as a gain stage of the kernel: (function, floats, ints), or None.
+
+        A :func:`~puma_fuzzy.sim.stages.gain_stage` function and its parameters; ``n_rows``
+        is the run's B. The default: the fused fuzzy kernel of :meth:`compiled`, else the
+        blocks of :meth:`compiled_blocks`, else None (the controller runs in Python).
+        Override it to hand in a schedule of one's own as a compiled function.
+        """
+        from .control import laws
+        from .control.scheduler_kernels import pack_blocks
+
+        fused = self.compiled()
+        if fused is not None:
+            return laws.fuzzy_gains, fused[0], fused[1]
+        blocks = self.compiled_blocks()
+        if blocks is None:
+            return None
+        packed = pack_blocks(blocks, n_rows, self.n_joints)
+        if isinstance(packed, str):
+            raise ConfigurationError(f"{type(self).__name__}: {packed}")
+        return laws.scheduled_gains, packed[0], packed[1]
 
     def compiled_blocks(self) -> list[ScheduleBlock] | None:
         """Return the schedule as blocks of rows for the compiled step, or None (Python loop).
@@ -310,12 +298,15 @@ class Controller:
         """(Kp, Kv) used by the last :meth:`torque` call, (B, n), for the log; None: not logged."""
         return None
 
-    def compiled_law(self) -> CompiledLaw | None:
-        """Return the law as a :class:`CompiledLaw`, or None (the default).
+    def law_stage(self, n_rows: int) -> Any:
+        """Return the law as stages of the simulation kernel (a ``LawStage``), or None.
 
-        None keeps the run in the Python loop, which calls :meth:`command`. The built-in
-        controllers return their law only when :meth:`torque` and :meth:`command` are their own
-        (a subclass that overrides either runs its override).
+        None (the default): the kernel calls :meth:`command` and :meth:`logged_gains` in
+        Python at each control update (numba's object mode). A compiled law is
+        a :func:`~puma_fuzzy.sim.stages.law_stage` function with its parameters and a gain
+        stage (:class:`~puma_fuzzy.sim.stages.LawStage`); ``n_rows`` is the run's B. The
+        built-in controllers return theirs only when :meth:`torque` and :meth:`command` are
+        their own (a subclass that overrides either runs its override).
         """
         return None
 

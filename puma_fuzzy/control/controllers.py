@@ -32,7 +32,8 @@ import numpy as np
 from numba import njit
 
 from .._validation import finite_array, per_joint
-from ..contracts import LAW_CTC, LAW_PD_GRAVITY, CompiledLaw, Controller, GainScheduler
+from ..contracts import Controller, GainScheduler
+from ..sim.stages import LawStage
 from ..errors import ConfigurationError, InputError
 
 __all__ = [
@@ -93,6 +94,16 @@ def pd_command_into(q, v, qd, vd, ad, Kp, Kv, out):  # pragma: no cover - compil
             out[b, j] = (
                 ad[b, j] + Kv[rv, j] * (vd[b, j] - v[b, j]) + Kp[rp, j] * (qd[b, j] - q[b, j])
             )
+
+
+def fixed_gain_stage(Kp: np.ndarray, Kv: np.ndarray, n: int) -> tuple[Any, np.ndarray, np.ndarray]:
+    """The gain stage :func:`~.laws.fixed_gains` of gains (n,) or (B, n): Kp | Kv, [rows]."""
+    from . import laws
+
+    kp, kv = np.asarray(Kp, float).reshape(-1, n), np.asarray(Kv, float).reshape(-1, n)
+    R = max(kp.shape[0], kv.shape[0])
+    F = np.concatenate([np.broadcast_to(kp, (R, n)).ravel(), np.broadcast_to(kv, (R, n)).ravel()])
+    return laws.fixed_gains, F, np.array([R], dtype=np.int64)
 
 
 def scheduler_gain_bounds(scheduler: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -207,27 +218,28 @@ class ComputedTorqueController(Controller):
         """(Kp, Kv) of the last torque call."""
         return self._last
 
-    def compiled_law(self) -> CompiledLaw | None:
-        """Return the law for the compiled step: fixed gains or a fuzzy scheduler's fused kernel.
+    def law_stage(self, n_rows: int) -> LawStage | None:
+        """Return the CTC law (:func:`~.laws.ctc_law`) with fixed or scheduled gains.
 
-        None with gain scales, a scheduler without a fused kernel or compiled blocks
-        (:meth:`~puma_fuzzy.contracts.GainScheduler.compiled_blocks`), or an overridden method.
+        None (its ``torque`` runs in Python) with gain scales, a scheduler without a gain
+        stage (:meth:`~puma_fuzzy.contracts.GainScheduler.gain_stage`), or an overridden
+        ``torque`` or ``command``.
         """
+        from . import laws
+
         own = ComputedTorqueController
         if type(self).torque is not own.torque or type(self).command is not Controller.command:
             return None
         if self.kp_scale is not None or self.kv_scale is not None:
             return None
-        fuzzy = blocks = None
-        if self.scheduler is not None:
-            fuzzy = self.scheduler.compiled()
-            if fuzzy is None:
-                blocks = self.scheduler.compiled_blocks()
-                if blocks is None:
-                    return None
-        return CompiledLaw(
-            LAW_CTC, self.Kp, self.Kv, fuzzy, self.friction_compensation, self.tau_limit, blocks
-        )
+        if self.scheduler is None:
+            gains = fixed_gain_stage(self.Kp, self.Kv, self.n_joints)
+        else:
+            gains = self.scheduler.gain_stage(n_rows)
+            if gains is None:
+                return None
+        fc = np.array([int(self.friction_compensation)])
+        return LawStage(laws.ctc_law, np.zeros(1), fc, *gains, tau_limit=self.tau_limit)
 
     def describe(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict (for result metadata)."""
@@ -273,14 +285,16 @@ class PDGravityController(Controller):
         """Return the fixed (Kp, Kv)."""
         return self.Kp, self.Kv
 
-    def compiled_law(self) -> CompiledLaw | None:
-        """Return the law for the compiled step (None when a subclass overrides a method)."""
+    def law_stage(self, n_rows: int) -> LawStage | None:
+        """Return the law :func:`~.laws.pd_gravity_law` (None when a subclass overrides a method)."""
+        from . import laws
+
         own = PDGravityController
         if type(self).torque is not own.torque or type(self).command is not Controller.command:
             return None
-        return CompiledLaw(
-            LAW_PD_GRAVITY, self.Kp, self.Kv, None, self.friction_compensation, self.tau_limit
-        )
+        gains = fixed_gain_stage(self.Kp, self.Kv, self.n_joints)
+        fc = np.array([int(self.friction_compensation)])
+        return LawStage(laws.pd_gravity_law, np.zeros(1), fc, *gains, tau_limit=self.tau_limit)
 
     def describe(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict."""

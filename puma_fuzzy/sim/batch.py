@@ -32,7 +32,7 @@ from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
-from .compiled_step import ENGINES
+ENGINES = ("auto", "python", "compiled")  # deprecated: one loop runs every simulation
 from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor

@@ -38,8 +38,7 @@ import numpy as np
 
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
-from . import compiled_step as cs
-from .integrators import euler_step, inside
+from . import kernel, stages
 
 __all__ = ["CHUNK", "Loop", "chunk_steps", "run_loop"]
 
@@ -137,39 +136,20 @@ def run_loop(
     """
     B = loop.n_rows
     n = int(loop.q0.shape[1])
-    plant, ctrl, noise = loop.plant, loop.controller, loop.noise
     sensor = None if loop.sensor is None else loop.sensor.rows(0, B)  # a fresh state
-    t, Qd, Vd, Ad, D = loop.t, loop.Qd, loop.Vd, loop.Ad, loop.D
-    N, dt, hold, lim = loop.N, loop.dt, loop.hold, loop.limit
-    rk4, continuous = loop.rk4, loop.continuous
-    stride = 2 if rk4 else 1
-    h2, h6 = dt / 2, dt / 6
-    one = B == 1
-    disturbed = bool(D.any())  # no disturbance: skip the addition (tau + 0 is tau)
+    t, Qd = loop.t, loop.Qd
+    lim = loop.limit
+    stride = 2 if loop.rk4 else 1
     log_idx = loop.log_idx
     C = loop.chunk or chunk_steps(B)
     buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
-    bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
+    bq, btau = buf["q"], buf["tau"]
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
     diverged = np.zeros(B, bool)
     t_div = np.full(B, np.inf)
     st = {"written": 0, "chunk_start": 0}
     divergence = None
     interrupted = False
-    any_diverged = False
-    nan_gains = np.full((B, n), np.nan)
-
-    def ref(i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return (  # contiguous (B, n) copies: controllers get plain arrays
-            np.repeat(Qd[i : i + 1], B, axis=0),
-            np.repeat(Vd[i : i + 1], B, axis=0),
-            np.repeat(Ad[i : i + 1], B, axis=0),
-        )
-
-    # one plant: the reference rows are (1, n) views, taken without a function call
-    if one:
-        Qd1, Vd1, Ad1 = (x[:, None, :] for x in (Qd, Vd, Ad))  # (G, 1, n)
-    command = ctrl.law()
 
     def flush(k_last: int) -> None:
         """Count steps chunk_start..k_last once: log copy and metrics commit as one transaction.
@@ -214,112 +194,17 @@ def run_loop(
         t_div[new] = t[k + 1]
         return False
 
-    compiled = cs.plan(loop, loop.engine)
-    if isinstance(compiled, str) and loop.engine == "compiled":
-        from ..errors import ConfigurationError
-
-        raise ConfigurationError(
-            f"engine='compiled' does not apply to this run: {compiled}; use engine='auto' "
-            "(the Python loop where the compiled step does not apply)"
-        )
-    q = loop.q0.copy()
-    v = loop.v0.copy()
-    tau = Kp = Kv = None
-    dq = dv = None
-    k = 0
-    row = 0
+    law, ctrl_dyn, plant_dyn, slots = _stages(loop)
     try:
-        if not isinstance(compiled, str):
-            interrupted = _run_compiled(
-                loop, compiled, sensor, q, v, buf, flush, diverge, diverged, st, stop
-            )
-        while isinstance(compiled, str):
-            i = stride * k
-            if k % hold == 0:
-                if one:
-                    qd, vd, ad = Qd1[i], Vd1[i], Ad1[i]
-                else:
-                    qd, vd, ad = ref(i)
-                if sensor is not None:
-                    if noise is not None:
-                        dq, dv = noise.next()
-                        qm, vm = sensor.measure(q + dq, v + dv)
-                    else:
-                        qm, vm = sensor.measure(q, v)
-                    tau = command(t[k], qm, vm, qd, vd, ad)
-                elif noise is not None:
-                    dq, dv = noise.next()
-                    tau = command(t[k], q + dq, v + dv, qd, vd, ad)
-                else:
-                    tau = command(t[k], q, v, qd, vd, ad)
-                g = ctrl.logged_gains()
-                Kp, Kv = (nan_gains, nan_gains) if g is None else g
-                if sensor is not None:
-                    tau, Kp, Kv = sensor.apply(tau, Kp, Kv)
-            a = plant.forward_dynamics(q, v, tau + D[i] if disturbed else tau)
-            bq[row] = q
-            bv[row] = v
-            ba[row] = a
-            btau[row] = tau
-            bkp[row] = Kp
-            bkv[row] = Kv
-            st["written"] = k + 1
-            if row == C or k == N:
-                flush(k)
-                for arr in buf.values():
-                    arr[0] = arr[row]
-                st["chunk_start"] = k
-                row = 0
-                if k < N and stop[0] and _stop_here(stop, k):
-                    interrupted = True
-                    break
-            if k == N:
-                break
-            if rk4:
-                # stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the
-                # weighted sums add in the order of v + 2 v2 + 2 v3 + v4
-                vs, as_ = v, a
-                sum_v, sum_a = v, a
-                for h, ts, g, w in ((h2, t[k] + h2, i + 1, 2.0), (h2, t[k] + h2, i + 1, 2.0),
-                                    (dt, t[k + 1], i + 2, 1.0)):  # fmt: skip
-                    qs = q + h * vs
-                    vs = v + h * as_
-                    tau_s = tau
-                    if continuous:
-                        qd, vd, ad = (Qd1[g], Vd1[g], Ad1[g]) if one else ref(g)
-                        if sensor is not None:  # an encoder only: nothing sampled
-                            if noise is not None:
-                                tau_s = command(ts, sensor.quantise(qs + dq), vs + dv, qd, vd, ad)
-                            else:
-                                tau_s = command(ts, sensor.quantise(qs), vs, qd, vd, ad)
-                        elif noise is not None:
-                            tau_s = command(ts, qs + dq, vs + dv, qd, vd, ad)
-                        else:
-                            tau_s = command(ts, qs, vs, qd, vd, ad)
-                    as_ = plant.forward_dynamics(qs, vs, tau_s + D[g] if disturbed else tau_s)
-                    sum_v = sum_v + w * vs  # w = 1.0 multiplies exactly
-                    sum_a = sum_a + w * as_
-                qn = q + h6 * sum_v
-                vn = v + h6 * sum_a
-                ok = inside(qn, vn, lim)
-            else:
-                qn = np.empty_like(q)
-                vn = np.empty_like(v)
-                ok = euler_step(q, v, a, dt, lim, qn, vn)
-            if not ok:
-                if diverge(qn, vn, k):
-                    break
-                any_diverged = True
-            if any_diverged:  # frozen plants keep their last good position, at rest
-                qn[diverged] = q[diverged]
-                vn[diverged] = 0.0
-            q, v = qn, vn
-            k += 1
-            row += 1
+        interrupted = _drive(loop, law, ctrl_dyn, plant_dyn, slots, sensor, buf, flush, diverge,
+                             diverged, st, stop)  # fmt: skip
     except KeyboardInterrupt:
         if not catch_interrupt:
             raise
         interrupted = True
+    finally:
+        for s in slots:
+            stages.release(s)
     if st["written"] >= 1:
         flush(st["written"] - 1)
     if st["written"] >= 2:
@@ -334,8 +219,10 @@ def run_loop(
         "interrupted": interrupted,
         "divergence": divergence,
         "dynamics": {
-            **plant.describe(),
-            "engine": "compiled" if not isinstance(compiled, str) else f"python ({compiled})",
+            **loop.plant.describe(),
+            "engine": "compiled",
+            "law": "compiled" if law.law is not stages.python_law else "python callback",
+            "plant_dynamics": plant_dyn.reason or "generated",
         },
     }
 
@@ -369,12 +256,31 @@ def _copy_logs(
             arr[d0:d1] = buf[name][a0:a1:step]
 
 
-def _run_compiled(
+def _stages(loop: Loop) -> tuple[stages.LawStage, stages.DynamicsStage, stages.DynamicsStage, list[int]]:
+    """The controller's law stage (its Python ``command`` as a callback when it gives none),
+    its model's and the plants' dynamics stages, and the callback slots to release."""
+    ctrl = loop.controller
+    law = ctrl.law_stage(loop.n_rows)
+    slots: list[int] = []
+    if law is None:
+        slot = stages.register(ctrl)
+        slots.append(slot)
+        law = stages.LawStage(stages.python_law, np.zeros(1), np.array([slot]), stages.no_gains,
+                              np.zeros(1), np.zeros(1, np.int64))  # fmt: skip
+        ctrl_dyn = stages.DynamicsStage.unused()
+    else:
+        ctrl_dyn = stages.DynamicsStage.of(ctrl.model)
+    plant_dyn = stages.DynamicsStage.of(loop.plant)
+    return law, ctrl_dyn, plant_dyn, slots + ctrl_dyn.slots + plant_dyn.slots
+
+
+def _drive(
     loop: Loop,
-    plan: cs.CompiledPlan,
+    law: stages.LawStage,
+    ctrl_dyn: stages.DynamicsStage,
+    plant_dyn: stages.DynamicsStage,
+    slots: list[int],
     sensor: Any,
-    q: np.ndarray,
-    v: np.ndarray,
     buf: dict[str, np.ndarray],
     flush: Any,
     diverge: Any,
@@ -382,71 +288,76 @@ def _run_compiled(
     st: dict[str, int],
     stop: Any,
 ) -> bool:
-    """Run the whole loop with the compiled step (q, v updated in place); return interrupted.
+    """Run the whole loop in chunks of the kernel (:func:`~.kernel.advance`); return interrupted.
 
     The chunk boundaries, the log and metrics flush, the divergence decisions and the stop
-    flag are the Python loop's; the steps in between are one kernel call. ``sensor`` (a
-    fresh SensorState, or None): its settings go to the kernel, its state (previous position,
+    flag are handled here; the steps in between are one kernel call. ``sensor`` (a fresh
+    SensorState, or None): its settings go to the kernel, its state (previous position,
     filter, pending torque and gains, the first-update flag) lives in arrays kept here, so
     that it crosses the chunk boundaries.
     """
-    B, n = q.shape
+    B, n = loop.q0.shape
     N, C, hold = loop.N, loop.chunk or chunk_steps(B), loop.hold
-    D = loop.D if loop.D.ndim == 3 else loop.D[:, None, :]
-    disturbed = bool(D.any())
+    D = np.ascontiguousarray(loop.D if loop.D.ndim == 3 else loop.D[:, None, :], dtype=float)
     noise = loop.noise
     block = C // hold + 1  # control updates drawn at a time
-    Nq = Nv = np.zeros((1, B, n))
-    a = np.empty((B, n))
-    tau = np.zeros((B, n))
-    work = np.zeros((7, B, n))  # the law's work arrays; work[1], work[2]: the gains held
-    qn = np.empty((B, n))
-    vn = np.empty((B, n))
-    bq, bv, ba, btau, bkp, bkv = (buf[s] for s in SIGNALS)
-    state = np.zeros(6, np.int64)  # k, row, noise cursor, Euler first, any frozen, sensor first
-    state[5] = 1
+    cfg = kernel.Settings(N, C, hold, float(loop.dt), float(loop.limit), bool(loop.rk4),
+                          bool(loop.continuous), bool(D.any()), noise is not None)  # fmt: skip
+    c = np.ascontiguousarray
+    grid = kernel.Grid(c(loop.t, dtype=float), c(loop.Qd, dtype=float), c(loop.Vd, dtype=float),
+                       c(loop.Ad, dtype=float), D)  # fmt: skip
+    lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
+    law_args = kernel.LawArgs(_param(law.F), _param(law.I, np.int64), ctrl_dyn.dyn,
+                              _param(law.gains_F), _param(law.gains_I, np.int64), c(lim))  # fmt: skip
+    law_fn, gains_fn = kernel.stage_functions(law)
+    q, v = loop.q0.copy(), loop.v0.copy()
+    state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
+                         np.empty((B, n)), np.empty((B, n)), diverged)  # fmt: skip
+    qn, vn = state.qn, state.vn
+    log = kernel.Log(*(buf[s] for s in SIGNALS))
     sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
     if sensor is None:
-        s_r, s_diff, s_alpha, s_Ts, s_delay, s_v0 = -1.0, False, -1.0, 1.0, False, sens[0]
+        sensor_args = kernel.SensorArgs(False, -1.0, False, -1.0, 1.0, False, sens[0], sens)
     else:
-        s_r = -1.0 if sensor.r is None else float(sensor.r)
-        s_diff = bool(sensor.difference)
-        s_alpha = -1.0 if sensor.alpha is None else float(sensor.alpha)
-        s_Ts, s_delay = float(sensor.period), bool(sensor.delay)
-        s_v0 = np.ascontiguousarray(sensor.v0, dtype=np.float64)
-    state[2] = Nq.shape[0] if noise is not None else 0  # noise: start by drawing
-    p, c = plan.plant, plan.ctrl
+        sensor_args = kernel.SensorArgs(
+            True,
+            -1.0 if sensor.r is None else float(sensor.r),
+            bool(sensor.difference),
+            -1.0 if sensor.alpha is None else float(sensor.alpha),
+            float(sensor.period),
+            bool(sensor.delay),
+            c(sensor.v0, dtype=np.float64),
+            sens,
+        )
+    Nq = Nv = np.zeros((1, B, n))
+    counters = np.zeros(6, np.int64)  # k, row, noise cursor, Euler first, any frozen, sensor 1st
+    counters[5] = 1
+    counters[2] = 1 if noise is not None else 0  # noise: start by drawing
     while True:
-        code = cs.advance(
-            state, N, C, hold, loop.dt, loop.limit, loop.Qd, loop.Vd, loop.Ad, D, disturbed,
-            noise is not None, Nq, Nv, plan.kind, plan.scheduled, plan.fuzzy, plan.Kp,
-            plan.Kv, plan.friction_compensation, plan.tau_lim, plan.fns, c.handles, c.Fv, c.Fc,
-            p.handles, p.Fv, p.Fc, p.world, loop.rk4, loop.continuous, q, v, a, tau, work, qn,
-            vn, bq, bv, ba, btau, bkp, bkv, diverged, sensor is not None, s_r, s_diff,
-            s_alpha, s_Ts, s_delay, s_v0, sens,
-        )  # fmt: skip
-        k, row = int(state[0]), int(state[1])
-        if code == cs.CHUNK_END:
+        code = kernel.advance(counters, cfg, grid, (Nq, Nv), law_fn, gains_fn, law_args,
+                              plant_dyn.dyn, state, log, sensor_args)  # fmt: skip
+        k, row = int(counters[0]), int(counters[1])
+        if code == kernel.CHUNK_END:
             st["written"] = k + 1
             flush(k)
             for arr in buf.values():
                 arr[0] = arr[row]
             st["chunk_start"] = k
-            state[1] = 0
+            counters[1] = 0
             if k == N:
                 return False
             if stop[0] and _stop_here(stop, k):
                 return True
-        elif code == cs.NEED_NOISE:
+        elif code == kernel.NEED_NOISE:
             st["written"] = k
             if hasattr(noise, "take"):  # NoiseStreams: the block in a few generator calls
                 Nq, Nv = noise.take(block)
             else:  # a NoiseSource's streams with next() only
                 draws = [noise.next() for _ in range(block)]
-                Nq = np.ascontiguousarray(np.stack([d[0] for d in draws]))
-                Nv = np.ascontiguousarray(np.stack([d[1] for d in draws]))
-            state[2] = 0
-        elif code == cs.NOT_FINITE_OR_LIMIT:
+                Nq = c(np.stack([d[0] for d in draws]))
+                Nv = c(np.stack([d[1] for d in draws]))
+            counters[2] = 0
+        elif code == kernel.NOT_FINITE_OR_LIMIT:
             st["written"] = k + 1
             if diverge(qn, vn, k):
                 return False
@@ -454,7 +365,13 @@ def _run_compiled(
             vn[diverged] = 0.0
             q[:] = qn
             v[:] = vn
-            state[0], state[1], state[3], state[4] = k + 1, row + 1, 0, 1
+            counters[0], counters[1], counters[3], counters[4] = k + 1, row + 1, 0, 1
+        elif code == kernel.STAGE_RAISED:
+            st["written"] = k + int(counters[3])  # an RK4 stage: row k is written
+            exc = stages.raised(slots)
+            if exc is None:  # pragma: no cover - a stage reports RAISED only after raising
+                raise RuntimeError(f"a Python stage failed at step {k} without an exception")
+            raise exc
         else:
             from ..errors import InputError
 
@@ -462,3 +379,9 @@ def _run_compiled(
                 f"the controller's law got a non-finite error at step {k} (t = {loop.t[k]} s); "
                 "check the reference and the initial state"
             )
+
+
+def _param(x: Any, dtype: Any = np.float64) -> np.ndarray:
+    """A stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
+    out = np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype)
+    return out if out.size else np.zeros(1, dtype)
