@@ -291,7 +291,11 @@ class DynamicsStage:
 # ---- the two stages every run can use -----------------------------------------------------
 @gain_stage
 def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
-    """No scheduled gains: the law sets what it logs (a Python law)."""
+    """No gains: Kp, Kv logged as NaN (a Python law writes its own after this stage)."""
+    for b in range(e.shape[0]):
+        for j in range(e.shape[1]):
+            g[1, b, j] = np.nan
+            g[2, b, j] = np.nan
     return OK
 
 
