@@ -57,6 +57,7 @@ from .sim.disturbances import (
 from .sim.measurement import Sensor
 from .sim.scenarios import SCENARIOS, Scenario, get_scenario
 from .sim.simulate import simulate
+from .sim.stages import LawStage, gain_stage, law_stage
 from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
 from .studies.compare import CONTROLLERS, Comparison, compare
 from .studies.conditions import Conditions
@@ -93,6 +94,9 @@ def __getattr__(name: str) -> Any:
 __version__ = "0.2.0"
 
 __all__ = [
+    "LawStage",
+    "gain_stage",
+    "law_stage",
     # errors
     "ConfigurationError",
     "DivergenceError",

@@ -231,10 +231,22 @@ class Controller:
         v_d: np.ndarray,
         a_d: np.ndarray,
     ) -> np.ndarray:
-        """Joint torque (B, n), N m, for states and references of shape (B, n) at time t (s)."""
-        raise NotImplementedError(
-            f"{type(self).__name__} must override torque(self, t, q, v, q_d, v_d, a_d) -> tau"
-        )
+        """Joint torque (B, n), N m, for states and references of shape (B, n) at time t (s).
+
+        The default runs :meth:`law_stage` once (a compiled law written once serves both);
+        override this, or :meth:`law_stage`.
+        """
+        stage = self.law_stage(q.shape[0])
+        if stage is None:
+            raise NotImplementedError(
+                f"{type(self).__name__} must override torque(self, t, q, v, q_d, v_d, a_d) -> tau "
+                "or law_stage(self, n_rows)"
+            )
+        from .sim.stages import evaluate
+
+        tau, Kp, Kv = evaluate(stage, self.model_for(q.shape[0]), t, q, v, q_d, v_d, a_d)
+        self._stage_gains = (Kp, Kv)
+        return tau
 
     def command(
         self,
@@ -295,8 +307,11 @@ class Controller:
         return tau, Kp, Kv
 
     def logged_gains(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(Kp, Kv) used by the last :meth:`torque` call, (B, n), for the log; None: not logged."""
-        return None
+        """(Kp, Kv) used by the last :meth:`torque` call, (B, n), for the log; None: not logged.
+
+        The default: the gain stage's output when :meth:`torque` ran :meth:`law_stage`.
+        """
+        return getattr(self, "_stage_gains", None)
 
     def law_stage(self, n_rows: int) -> Any:
         """Return the law as stages of the simulation kernel (a ``LawStage``), or None.

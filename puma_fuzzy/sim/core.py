@@ -265,8 +265,7 @@ def _stages(loop: Loop) -> tuple[stages.LawStage, stages.DynamicsStage, stages.D
     if law is None:
         slot = stages.register(ctrl)
         slots.append(slot)
-        law = stages.LawStage(stages.python_law, np.zeros(1), np.array([slot]), stages.no_gains,
-                              np.zeros(1), np.zeros(1, np.int64))  # fmt: skip
+        law = stages.LawStage(stages.python_law, I=np.array([slot]))
         ctrl_dyn = stages.DynamicsStage.unused()
     else:
         ctrl_dyn = stages.DynamicsStage.of(ctrl.model)
@@ -307,9 +306,9 @@ def _drive(
     grid = kernel.Grid(c(loop.t, dtype=float), c(loop.Qd, dtype=float), c(loop.Vd, dtype=float),
                        c(loop.Ad, dtype=float), D)  # fmt: skip
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
-    law_args = kernel.LawArgs(_param(law.F), _param(law.I, np.int64), ctrl_dyn.dyn,
-                              _param(law.gains_F), _param(law.gains_I, np.int64), c(lim))  # fmt: skip
-    law_fn, gains_fn = kernel.stage_functions(law)
+    law_args = kernel.LawArgs(stages._param(law.F), stages._param(law.I, np.int64), ctrl_dyn.dyn,
+                              stages._param(law.gains_F), stages._param(law.gains_I, np.int64), c(lim))  # fmt: skip
+    law_fn, gains_fn = law.functions()
     q, v = loop.q0.copy(), loop.v0.copy()
     state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
                          np.empty((B, n)), np.empty((B, n)), diverged)  # fmt: skip
@@ -379,9 +378,3 @@ def _drive(
                 f"the controller's law got a non-finite error at step {k} (t = {loop.t[k]} s); "
                 "check the reference and the initial state"
             )
-
-
-def _param(x: Any, dtype: Any = np.float64) -> np.ndarray:
-    """A stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
-    out = np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype)
-    return out if out.size else np.zeros(1, dtype)

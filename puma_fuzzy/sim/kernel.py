@@ -20,7 +20,7 @@ when a stage fails. The kernel knows no law, scheduler or robot: they come in as
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -343,10 +343,3 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
         v[:] = vn
         k += 1
         row += 1
-
-
-def stage_functions(stage: Any) -> tuple[Any, Any]:
-    """The law and gain functions of a LawStage as first-class functions for :func:`advance`."""
-    from .stages import GAINS_SIGNATURE, LAW_SIGNATURE, Stage
-
-    return Stage(stage.law, LAW_SIGNATURE), Stage(stage.gains, GAINS_SIGNATURE)

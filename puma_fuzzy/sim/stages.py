@@ -51,6 +51,7 @@ __all__ = [
     "LawStage",
     "Stage",
     "add_friction",
+    "evaluate",
     "forward_dynamics",
     "gain_stage",
     "inverse_dynamics",
@@ -75,18 +76,31 @@ GAINS_SIGNATURE = types.int64(_B2, _B2, _B2, _F1, _I1, _B3)
 LAW_SIGNATURE = types.int64(types.float64, _B2, _B2, _B2, _B2, _B2, _B3, _F1, _I1, DYN, _B2)
 
 
+def _compile(fn: Any, signature: Any) -> Any:
+    """njit(signature) of fn, cached on disk where numba can locate its source (a file or a
+    notebook cell; code run by ``exec`` compiles in every process)."""
+    try:
+        return njit(signature, cache=True, error_model="numpy")(fn)
+    except RuntimeError as exc:
+        if "cannot cache" not in str(exc):
+            raise
+        return njit(signature, error_model="numpy")(fn)
+
+
 def gain_stage(fn: Any) -> Any:
-    """Compile ``fn`` as a gain stage (:data:`GAINS_SIGNATURE`), cached on disk."""
-    return njit(GAINS_SIGNATURE, cache=True, error_model="numpy")(fn)
+    """Compile ``fn(e, e', a_d, F, I, g) -> status`` as a gain stage (:data:`GAINS_SIGNATURE`)."""
+    return _compile(fn, GAINS_SIGNATURE)
 
 
 def law_stage(fn: Any) -> Any:
-    """Compile ``fn`` as a law stage (:data:`LAW_SIGNATURE`), cached on disk.
+    """Compile ``fn(t, q, v, q_d, v_d, a_d, g, F, I, dyn, tau) -> status`` as a law stage.
 
-    Inside, reach the controller's model with :func:`inverse_dynamics` and
-    :func:`add_friction` on ``dyn``; return :data:`OK` or :data:`BAD_INPUT`.
+    :data:`LAW_SIGNATURE`: (B, n) float64 arrays, g the gain stage's (a_cmd, Kp, Kv), F and I
+    the law's parameters; write the torque (N m) into tau. Reach the controller's model with
+    :func:`inverse_dynamics` and :func:`add_friction` on ``dyn``; return :data:`OK` or
+    :data:`BAD_INPUT`. Cached on disk where numba can locate the source.
     """
-    return njit(LAW_SIGNATURE, cache=True, error_model="numpy")(fn)
+    return _compile(fn, LAW_SIGNATURE)
 
 
 class Stage(WrapperAddressProtocol):  # type: ignore[misc]
@@ -101,31 +115,6 @@ class Stage(WrapperAddressProtocol):  # type: ignore[misc]
 
     def signature(self) -> Any:
         return self._signature
-
-
-@dataclass(frozen=True, eq=False)
-class LawStage:
-    """A controller's law for the kernel: its two stages and their parameters.
-
-    Attributes:
-        law: a :func:`law_stage` function; F, I: its parameters (float64, int64, flat).
-        gains: a :func:`gain_stage` function; gains_F, gains_I: its parameters.
-        tau_limit: (n,) N m, or None: the kernel clips the law's torque to it.
-
-    """
-
-    law: Any
-    F: np.ndarray
-    I: np.ndarray  # noqa: E741
-    gains: Any
-    gains_F: np.ndarray
-    gains_I: np.ndarray
-    tau_limit: np.ndarray | None = None
-
-
-def flat(x: Any, dtype: Any = np.float64) -> np.ndarray:
-    """Return x as a contiguous, writable, flat array of dtype (a stage parameter)."""
-    return np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype, copy=True)
 
 
 # ---- the callback registry ----------------------------------------------------------------
@@ -305,3 +294,73 @@ def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - co
     with objmode(s="int64"):
         s = _py_law(I[0], t, q, v, qd, vd, ad, g, tau)
     return s
+
+
+@dataclass(frozen=True, eq=False)
+class LawStage:
+    """A controller's law for the kernel: its two stages and their parameters.
+
+    Attributes:
+        law: a :func:`law_stage` function; F, I: its parameters (float64, int64, flat).
+        gains: a :func:`gain_stage` function (None: :func:`no_gains`); gains_F, gains_I: its
+            parameters.
+        tau_limit: (n,) N m, or None: the kernel clips the law's torque to it.
+
+    """
+
+    law: Any
+    F: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    I: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))  # noqa: E741
+    gains: Any = None  # None: no_gains
+    gains_F: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    gains_I: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    tau_limit: np.ndarray | None = None
+
+    def functions(self) -> tuple[Stage, Stage]:
+        """The law and gain functions as first-class functions of their signatures."""
+        gains = no_gains if self.gains is None else self.gains
+        return Stage(self.law, LAW_SIGNATURE), Stage(gains, GAINS_SIGNATURE)
+
+
+@njit(cache=True)
+def _evaluate(law_fn, gains_fn, t, q, v, qd, vd, ad, F, I, dyn, GF, GI, g, tau):  # noqa: E741
+    """The gain stage, then the law, once (outside the kernel)."""  # pragma: no cover
+    s = gains_fn(qd - q, vd - v, ad, GF, GI, g)
+    if s != OK:
+        return s
+    return law_fn(t, q, v, qd, vd, ad, g, F, I, dyn, tau)
+
+
+def evaluate(stage: LawStage, model: Any, t: float, q: np.ndarray, v: np.ndarray,
+             qd: np.ndarray, vd: np.ndarray, ad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Run a law stage once on (B, n) arrays with the controller's ``model``: (tau, Kp, Kv).
+
+    tau before the limit, N m. Raises what a Python stage raised, or InputError on a stage's
+    bad-input status (a non-finite error, say).
+    """
+    from ..errors import InputError
+
+    c = np.ascontiguousarray
+    q, v, qd, vd, ad = (c(x, dtype=np.float64) for x in (q, v, qd, vd, ad))
+    g = np.zeros((3, *q.shape))
+    tau = np.empty_like(q)
+    dyn = DynamicsStage.of(model)
+    law_fn, gains_fn = stage.functions()
+    try:
+        s = _evaluate(law_fn, gains_fn, float(t), q, v, qd, vd, ad, _param(stage.F),
+                      _param(stage.I, np.int64), dyn.dyn, _param(stage.gains_F),
+                      _param(stage.gains_I, np.int64), g, tau)  # fmt: skip
+        exc = raised(dyn.slots)
+    finally:
+        dyn.release()
+    if exc is not None:
+        raise exc
+    if s != OK:
+        raise InputError(f"the law stage {stage.law} reported a bad input (status {s}) at t = {t} s")
+    return tau, g[1], g[2]
+
+
+def _param(x: Any, dtype: Any = np.float64) -> np.ndarray:
+    """A stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
+    out = np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype)
+    return out if out.size else np.zeros(1, dtype)
