@@ -127,7 +127,7 @@ class GainScheduler:
 
         fused = self.compiled()
         if fused is not None:
-            return laws.fuzzy_gains, fused[0], fused[1]
+            return (laws.fuzzy_gains, *laws.fuzzy_parameters(*fused))
         blocks = self.compiled_blocks()
         if blocks is None:
             return None

@@ -103,7 +103,7 @@ def fixed_gain_stage(Kp: np.ndarray, Kv: np.ndarray, n: int) -> tuple[Any, np.nd
     kp, kv = np.asarray(Kp, float).reshape(-1, n), np.asarray(Kv, float).reshape(-1, n)
     R = max(kp.shape[0], kv.shape[0])
     F = np.concatenate([np.broadcast_to(kp, (R, n)).ravel(), np.broadcast_to(kv, (R, n)).ravel()])
-    return laws.fixed_gains, F, np.array([R], dtype=np.int64)
+    return laws.fixed_gains, F, np.array([R, n], dtype=np.int64)
 
 
 def scheduler_gain_bounds(scheduler: Any, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -4,11 +4,11 @@ Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stag
 controllers hand them in with their parameters (:meth:`~puma_fuzzy.contracts.Controller.
 law_stage`), and the kernel calls them at every control update.
 
-Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`:
+Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`, flat (3 B n,):
 
-- :func:`fixed_gains`: F = Kp | Kv, (R, n) each flat, I = [R] (R = 1 or B rows);
-- :func:`fuzzy_gains`: the fused kernel of a shared fuzzy scheduler, (F, I) its packed
-  arrays (:meth:`~puma_fuzzy.control.scheduler.FuzzyGainScheduler.compiled`);
+- :func:`fixed_gains`: F = Kp | Kv, (R, n) each flat, I = [R, n] (R = 1 or B rows);
+- :func:`fuzzy_gains`: the fused kernel of a shared fuzzy scheduler, (F, I) of
+  :func:`fuzzy_parameters` (its packed arrays and room for the kernel's scratch);
 - :func:`scheduled_gains`: a schedule in blocks of rows (fuzzy per row, ramp, stacked),
   (F, I) of :func:`~puma_fuzzy.control.scheduler_kernels.pack_blocks`.
 
@@ -25,55 +25,88 @@ Law stages write the torque, N m, before the limit:
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from ..sim.stages import BAD_INPUT, OK, add_friction, gain_stage, inverse_dynamics, law_stage
-from .scheduler_kernels import block_args, block_end, blocks_accel, command_into, command_with, n_blocks
+from ..fuzzy.kernels import scratch_in, scratch_size
+from ..sim.stages import (
+    BAD_INPUT,
+    GAINS_SIGNATURE,
+    LAW_SIGNATURE,
+    OK,
+    _lean,
+    add_friction,
+    gain_stage,
+    inverse_dynamics,
+)
+from .scheduler_kernels import block_args, block_end, blocks_accel, command_with, n_blocks
 
 __all__ = ["ctc_law", "fixed_gains", "fuzzy_gains", "pd_gravity_law", "scheduled_gains"]
 
 
-@gain_stage
+@_lean(GAINS_SIGNATURE)
 def fixed_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
     """Kp, Kv of F (R rows each) and a_cmd = a_d + Kv e' + Kp e."""
-    B, n = e.shape
-    R = I[0]
-    off = R * n
-    for b in range(B):
-        r = 0 if R == 1 else b
-        for j in range(n):
-            kp = F[r * n + j]
-            kv = F[off + r * n + j]
-            g[1, b, j] = kp
-            g[2, b, j] = kv
-            g[0, b, j] = ad[b, j] + kv * ed[b, j] + kp * e[b, j]
-    return OK
-
-
-@gain_stage
-def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """The shared fuzzy scheduler's fused kernel (``command_into``)."""
     N = e.size
-    if command_into(F, I, e.reshape(N), ed.reshape(N), ad.reshape(N), g.reshape(3 * N)) >= 0:
-        return BAD_INPUT
+    R, n = I[0], I[1]
+    off = R * n
+    for b in range(N // n):
+        r = b * n if R > 1 else 0
+        for j in range(n):
+            i = b * n + j
+            kp = F[r + j]
+            kv = F[off + r + j]
+            g[N + i] = kp
+            g[2 * N + i] = kv
+            g[i] = ad[i] + kv * ed[i] + kp * e[i]
     return OK
+
+
+def fuzzy_parameters(Fa: np.ndarray, Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(F, I) of :func:`fuzzy_gains` for a scheduler's packed (Fa, Ia): F = Fa | scratch."""
+    Ip, Iv = (np.asarray(x) for x in _systems(Ia))
+    room = scratch_size(Ip) + scratch_size(Iv)
+    return np.concatenate([np.asarray(Fa, float), np.zeros(room)]), np.asarray(Ia, np.int64)
+
+
+def _systems(Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two systems' int arrays of packed Ia = sizes(6) | Ip | Iv."""
+    d = 6 + int(Ia[3])
+    return Ia[6:d], Ia[d : d + int(Ia[4])]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _fuzzy_parts(F, I):  # pragma: no cover - compiled
+    """``scheduler_kernels._unpack`` and the scratch of both systems, views of F (lean)."""
+    a = I[0]
+    b = a + I[1]
+    c = b + I[2]
+    d = 6 + I[3]
+    Ip, Iv = I[6:d], I[d : d + I[4]]
+    m = scratch_size(Ip)
+    return F[:a], Ip, F[a:b], Iv, F[b:c], I[5], scratch_in(F[c:], Ip), scratch_in(F[c + m :], Iv)
+
+
+@_lean(GAINS_SIGNATURE)
+def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+    """The shared fuzzy scheduler's fused kernel (``command_with``); F = Fa | its scratch."""
+    Fp, Ip, Fv, Iv, P, n, sp, sv = _fuzzy_parts(F, I)
+    return OK if command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, ad, g) < 0 else BAD_INPUT
 
 
 @gain_stage
 def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
     """A schedule in blocks of rows (``block_args``; fuzzy blocks through the fused kernel)."""
-    N = e.size
-    ef, df, af, o = e.reshape(N), ed.reshape(N), ad.reshape(N), g.reshape(3 * N)
     for blk in range(n_blocks(I)):
-        fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(F, I, blk, ef, df, af, o)
+        fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(F, I, blk, e, ed, ad, g)
         if fuzzy:
             if command_with(Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo) >= 0:
                 return BAD_INPUT
-            block_end(F, I, blk, xo, o)
-    blocks_accel(ef, df, af, o)
+            block_end(F, I, blk, xo, g)
+    blocks_accel(e, ed, ad, g)
     return OK
 
 
-@law_stage
+@_lean(LAW_SIGNATURE)
 def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
     """Computed torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
     s = inverse_dynamics(dyn, q, v, g[0], tau)
@@ -82,10 +115,13 @@ def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compi
     return s
 
 
-@law_stage
+@_lean(LAW_SIGNATURE)
 def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
-    """PD plus gravity: Kp e + Kv e' + G(q) [+ F(v)]."""
-    z = np.zeros_like(q)
+    """PD plus gravity: Kp e + Kv e' + G(q) [+ F(v)] (g[0], the unused a_cmd, as zeros)."""
+    z = g[0]
+    for b in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            z[b, j] = 0.0
     s = inverse_dynamics(dyn, q, z, z, tau)  # G(q)
     if s != OK:
         return s

@@ -6,6 +6,8 @@ for the CTC, a_cmd = a_d + Kv e' + Kp e.
 """
 
 # ruff: noqa: E741
+# Kernels that allocate nothing and return no array are compiled without reference counts
+# (numba's _nrt=False): called once per joint and step, those counts cost more than the work.
 
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from ..fuzzy.kernels import T_N, defuzz, fire, scratch, table_value
 # 1 linear), kp_lo, kp_hi, kv_lo, kv_hi (output ranges of the two systems).
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _gain(u, kmin, kmax, mapping, lo, hi):
     if mapping == 0:
         r = abs(u) / hi
@@ -102,7 +104,7 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
     return 0, -1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
     """:func:`schedule_range_with` when both systems are tabulated one-input systems.
 
@@ -263,7 +265,7 @@ def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] |
     return Fo, Io
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def n_blocks(I):
     """Return the number of blocks of a packed schedule."""
     return I[0]
@@ -323,7 +325,7 @@ def block_args(F, I, k, e, ed, adf, o):
     return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), es, ds, adf[s:t], ok
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def block_end(F, I, k, ok, o):
     """Write the gains of fuzzy block k from the kernel's output ok (3 m,) into o (3 N,)."""
     N = o.size // 3
@@ -345,7 +347,7 @@ def block_end(F, I, k, ok, o):
             o[2 * N + s + x] = lo + (R[5 * m + x] - lo) * ok[2 * m + x]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def blocks_accel(e, ed, adf, o):
     """a_cmd = a_d + Kv e' + Kp e (the CTC command of every block) into o[:N]."""
     N = e.size

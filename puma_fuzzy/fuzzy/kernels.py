@@ -11,6 +11,10 @@ offsets into ``I``. Two arrays keep the numba dispatch cost of a call small (~0.
 
 Status codes returned by the kernels: 0 ok, 1 non-finite input, 2 input outside its
 universe (when clipping is off), 3 empty aggregate (no rule fired).
+
+Kernels that allocate nothing and return no array are compiled without reference counts
+(numba's ``_nrt=False``): the simulation calls them per joint and step, where the counts
+of their array arguments cost more than their arithmetic.
 """
 
 # F and I are the compiled float and int arrays throughout (named in the docstring).
@@ -73,7 +77,7 @@ HEADER = 43
 METHODS = {"centroid": 0, "centroid_grid": 1, "bisector": 2, "mom": 3, "som": 4, "lom": 5}
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _set_value(F, I, s, x):
     """mu_s(x) of global input set s (max of one-sided limits at vertical edges)."""
     off = I[I[O_BPOFF] + s]
@@ -99,7 +103,7 @@ def _set_value(F, I, s, x):
     return best
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _prepare(F, I, X, i, x):
     """Copy row i of X into x, checking finiteness and clipping to the universes."""
     n_in = I[N_IN]
@@ -117,7 +121,7 @@ def _prepare(F, I, X, i, x):
     return 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _fuzzify(F, I, v, x, mu):
     """Memberships of all sets of input v at x (inside the universe) into mu.
 
@@ -151,7 +155,7 @@ def _fuzzify(F, I, v, x, mu):
                 mu[s0 + j] = _set_value(F, I, s0 + j, x)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def fire(F, I, x, mu, W):
     """Fuzzify x into mu (all input sets) and fire the rules: W_k = max over rules -> k."""
     n_in = I[N_IN]
@@ -279,7 +283,7 @@ def _walk_small(F, I, W, iv, p0, p1, base, ya, yd, yi, act, xs, ivx):
     return area, moment
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _walk(F, I, W, cand, emit, vx, vy):
     """Exact area and first moment of A(y) = max_k min(W_k, mu_k(y)).
 
@@ -456,7 +460,7 @@ def _walk(F, I, W, cand, emit, vx, vy):
     return area, moment, nv
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _grid_aggregate(F, I, W, agg):
     """agg[g] = max_k min(W_k, mu_k(y_g)) on the grid."""
     G = I[N_GRID]
@@ -475,7 +479,7 @@ def _grid_aggregate(F, I, W, agg):
                 agg[g] = v
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _defuzz_grid(F, I, W, agg):
     """Discretised defuzzification of the sampled aggregate (scikit-fuzzy's reading).
 
@@ -548,7 +552,7 @@ def _defuzz_grid(F, I, W, agg):
     return last, 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def defuzz(F, I, W, cand, agg):
     """Crisp output from the output strengths W; returns (value, status)."""
     if I[METHOD] == 0:
@@ -563,7 +567,7 @@ def defuzz(F, I, W, cand, agg):
     return val, st
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def table_value(F, I, x):
     """u(x) of a tabulated one-input system (x inside the universe); (value, status).
 
@@ -604,6 +608,27 @@ def walk_many(F, I, W, out):
         a, m, _ = _walk(F, I, W[i], cand, False, cand, cand)
         out[i, 0] = a
         out[i, 1] = m
+
+
+@njit(cache=True, error_model="numpy")
+def scratch_size(I):
+    """Floats of :func:`scratch` for the system I."""
+    return I[N_IN] + max(I[N_SETS], 1) + I[N_OUT] + I[MAX_CAND] + 4 * I[N_OUT] + max(I[N_GRID], 1)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def scratch_in(buf, I):
+    """:func:`scratch` as views of buf (>= scratch_size(I) floats), without reference counts.
+
+    For callers compiled without them too (numba's ``_nrt=False``): a reference-counted
+    caller would release views it never held.
+    """
+    n1 = I[N_IN]
+    n2 = n1 + max(I[N_SETS], 1)
+    n3 = n2 + I[N_OUT]
+    n4 = n3 + I[MAX_CAND] + 4 * I[N_OUT]
+    n5 = n4 + max(I[N_GRID], 1)
+    return buf[:n1], buf[n1:n2], buf[n2:n3], buf[n3:n4], buf[n4:n5]
 
 
 @njit(cache=True, error_model="numpy")
@@ -696,7 +721,7 @@ def aggregate_vertices(F, I, W, vx, vy):
     return nv
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def aggregate_grid(F, I, W, agg):
     """Aggregate sampled on the compiled grid (the samples the grid methods use)."""
     _grid_aggregate(F, I, W, agg)

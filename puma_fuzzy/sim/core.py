@@ -313,6 +313,7 @@ def _drive(
     state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
                          np.empty((B, n)), np.empty((B, n)), diverged)  # fmt: skip
     qn, vn = state.qn, state.vn
+    scratch = kernel.Scratch.of(state.g)
     log = kernel.Log(*(buf[s] for s in SIGNALS))
     sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
     if sensor is None:
@@ -334,7 +335,7 @@ def _drive(
     counters[2] = 1 if noise is not None else 0  # noise: start by drawing
     while True:
         code = kernel.advance(counters, cfg, grid, (Nq, Nv), law_fn, gains_fn, law_args,
-                              plant_dyn.dyn, state, log, sensor_args)  # fmt: skip
+                              plant_dyn.dyn, state, log, sensor_args, scratch)  # fmt: skip
         k, row = int(counters[0]), int(counters[1])
         if code == kernel.CHUNK_END:
             st["written"] = k + 1

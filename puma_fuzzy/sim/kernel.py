@@ -26,10 +26,10 @@ import numpy as np
 from numba import njit
 
 from .integrators import euler_step, inside
-from .measurement import _measure
+from .measurement import _measure_into
 from .stages import BAD_INPUT, OK, forward_dynamics
 
-__all__ = ["Grid", "LawArgs", "Log", "SensorArgs", "Settings", "State", "advance"]
+__all__ = ["Grid", "LawArgs", "Log", "Scratch", "SensorArgs", "Settings", "State", "Work", "advance", "work"]
 
 CHUNK_END, NOT_FINITE_OR_LIMIT, NEED_NOISE, LAW_ERROR, STAGE_RAISED = 0, 1, 2, 3, 4
 
@@ -113,40 +113,98 @@ class SensorArgs(NamedTuple):
     state: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _code(s):  # pragma: no cover - compiled
     """The kernel's return code for a failed stage's status."""
     return LAW_ERROR if s == BAD_INPUT else STAGE_RAISED
 
 
-@njit(cache=True)
-def _rows_into(X, i, out):  # pragma: no cover - compiled
+@njit(cache=True, _nrt=False)
+def _row_into(X, i, out):  # pragma: no cover - compiled
     """Row i of a (G, n) grid into every row of out (B, n)."""
     for b in range(out.shape[0]):
         for j in range(out.shape[1]):
             out[b, j] = X[i, j]
 
 
-@njit(cache=True)
-def _control(t, qm, vm, ref, law_fn, gains_fn, law, g, work, tau):  # pragma: no cover
-    """Gains, law and torque limit at time t for the measurement (qm, vm): tau (B, n).
+@njit(cache=True, _nrt=False)
+def _put(dst, row, src):  # pragma: no cover - compiled
+    """dst[row] = src for dst (R, B, n), src (B, n), without a view."""
+    for b in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[row, b, j] = src[b, j]
 
-    ref (3, B, n): q_d, v_d, a_d; g (3, B, n): the gain stage's output; work (3, B, n).
-    """
+
+@njit(cache=True, _nrt=False)
+def _copy(dst, src):  # pragma: no cover - compiled
+    """dst[:] = src, (B, n), without a view."""
+    for b in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[b, j] = src[b, j]
+
+
+class Work(NamedTuple):
+    """One control evaluation's arrays (B, n) and their flat views (B n,): the reference, the
+    measurement, the errors and the torque before the limit; g (3, B, n) the gains."""
+
+    qd: np.ndarray
+    vd: np.ndarray
+    ad: np.ndarray
+    qm: np.ndarray
+    vm: np.ndarray
+    e: np.ndarray
+    ed: np.ndarray
+    raw: np.ndarray
+    ef: np.ndarray
+    edf: np.ndarray
+    adf: np.ndarray
+    g: np.ndarray
+    gf: np.ndarray
+
+
+def work(g: np.ndarray) -> Work:
+    """The arrays of one control evaluation, its gains held in g (3, B, n)."""
+    B, n = g.shape[1], g.shape[2]
+    N = B * n
+    qd, vd, ad, qm, vm, e, ed, raw = (np.empty((B, n)) for _ in range(8))
+    return Work(qd, vd, ad, qm, vm, e, ed, raw, e.reshape(N), ed.reshape(N), ad.reshape(N), g,
+                g.reshape(3 * N))  # fmt: skip
+
+
+class Scratch(NamedTuple):
+    """The kernel's work arrays, allocated once per run: the torque computed at an update
+    with a delay (B, n), the plant's input (B, n), the RK4 stages (6, B, n): qs, vs, as,
+    sum_v, sum_a, tau_s; the control evaluation of the steps and of the RK4 stages."""
+
+    tc: np.ndarray
+    x: np.ndarray
+    stage: np.ndarray
+    w: Work
+    w2: Work
+
+    @classmethod
+    def of(cls, g: np.ndarray) -> Scratch:
+        """The scratch of a run whose gains are held in g (3, B, n)."""
+        B, n = g.shape[1], g.shape[2]
+        return cls(np.empty((B, n)), np.empty((B, n)), np.empty((6, B, n)), work(g),
+                   work(np.empty((3, B, n))))  # fmt: skip
+
+
+@njit(cache=True, _nrt=False)
+def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: no cover
+    """Gains, law and torque limit at time t for the measurement (w.qm, w.vm): tau (B, n)."""
+    qm, vm, qd, vd, e, ed, raw = w.qm, w.vm, w.qd, w.vd, w.e, w.ed, w.raw
     B, n = qm.shape
-    e, ed, raw = work[0], work[1], work[2]
-    qd, vd, ad = ref[0], ref[1], ref[2]
     for b in range(B):
         for j in range(n):
             e[b, j] = qd[b, j] - qm[b, j]
             ed[b, j] = vd[b, j] - vm[b, j]
-    s = gains_fn(e, ed, ad, law.gains_F, law.gains_I, g)
+    s = gains_fn(w.ef, w.edf, w.adf, GF, GI, w.gf)
     if s != OK:
         return s
-    s = law_fn(t, qm, vm, qd, vd, ad, g, law.F, law.I, law.dyn, raw)
+    s = law_fn(t, qm, vm, qd, vd, w.ad, w.g, LF, LI, dyn, raw)
     if s != OK:
         return s
-    lim = law.tau_limit
     for b in range(B):
         for j in range(n):
             x = raw[b, j]
@@ -154,7 +212,7 @@ def _control(t, qm, vm, ref, law_fn, gains_fn, law, g, work, tau):  # pragma: no
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compiled
     """a = the plants' acceleration under tau (+ D[i] when disturbed); x: work (B, n)."""
     if disturbed:
@@ -166,27 +224,28 @@ def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compi
     return forward_dynamics(plant, q, v, tau, x, a)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a, tau,
-                r, g, ref, work, stage, x):  # fmt: skip  # pragma: no cover - compiled
+                r, w, stage, x):  # fmt: skip  # pragma: no cover - compiled
     """Stages 2-4 of classical RK4 from (q, v, a) of step k; the sums end in stage[3], [4].
 
     Stages 2, 3 at t + dt/2 (grid index i + 1), stage 4 at t + dt (i + 2); the sums
     v + 2 v2 + 2 v3 + v4 and a + 2 a2 + 2 a3 + a4. With continuous control the law runs at
     every stage (on the noise held since the step, and with an encoder of resolution r > 0
-    the quantised position), else the step's torque is held. Returns a status.
+    the quantised position), else the step's torque is held. w: the stages' own
+    :class:`Work` (the logged gains are the step's). Returns a status.
     """
     B, n = q.shape
     Nq, Nv = noise
+    LF, LI, cdyn, GF, GI, lim = law
     dt = cfg.dt
     i = 2 * k
-    qs, vs, as_, sum_v, sum_a, tau_s, qm, vm = (
-        stage[0], stage[1], stage[2], stage[3], stage[4], stage[5], stage[6], stage[7],
-    )  # fmt: skip
-    vs[:] = v
-    as_[:] = a
-    sum_v[:] = v
-    sum_a[:] = a
+    qs, vs, as_, sum_v, sum_a, tau_s = stage[0], stage[1], stage[2], stage[3], stage[4], stage[5]
+    qm, vm = w.qm, w.vm
+    _copy(vs, v)
+    _copy(as_, a)
+    _copy(sum_v, v)
+    _copy(sum_a, a)
     h2 = dt / 2
     for s in range(3):
         h = dt if s == 2 else h2
@@ -203,14 +262,14 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
                     y = qs[b, j] + Nq[last, b, j] if cfg.noisy else qs[b, j]
                     qm[b, j] = r * np.floor(y / r) if r > 0.0 else y
                     vm[b, j] = vs[b, j] + Nv[last, b, j] if cfg.noisy else vs[b, j]
-            _rows_into(grid.Qd, gi, ref[0])
-            _rows_into(grid.Vd, gi, ref[1])
-            _rows_into(grid.Ad, gi, ref[2])
-            st = _control(ts, qm, vm, ref, law_fn, gains_fn, law, g, work, tau_s)
+            _row_into(grid.Qd, gi, w.qd)
+            _row_into(grid.Vd, gi, w.vd)
+            _row_into(grid.Ad, gi, w.ad)
+            st = _control(ts, w, law_fn, gains_fn, LF, LI, cdyn, GF, GI, lim, tau_s)
             if st != OK:
                 return st
         else:
-            tau_s[:] = tau
+            _copy(tau_s, tau)
         st = _plant(plant, qs, vs, tau_s, grid.D, gi, cfg.disturbed, x, as_)
         if st != OK:
             return st
@@ -221,7 +280,7 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
     """Write q + dt/6 sum_v into qn, v + dt/6 sum_a into vn; tell whether all are inside lim."""
     h6 = dt / 6
@@ -232,8 +291,8 @@ def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - comp
     return inside(qn, vn, lim)
 
 
-@njit(cache=True)
-def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sensor):  # noqa: C901
+@njit(cache=True, _nrt=False)
+def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sensor, scratch):  # noqa: C901
     """Run steps from st = [k, row, noise cursor, euler first, any frozen, sensor first].
 
     Returns CHUNK_END (row C or step N written; the Euler step of k is still to do),
@@ -242,88 +301,86 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
     or STAGE_RAISED (a Python stage raised). ``st`` is updated in place. cfg
     :class:`Settings`, grid :class:`Grid`, law_fn / gains_fn the controller's stages with
     law :class:`LawArgs`, plant the plants' :data:`~.stages.DYN`, state :class:`State`, log
-    :class:`Log`, sensor :class:`SensorArgs`.
+    :class:`Log`, sensor :class:`SensorArgs`, scratch :class:`Scratch`. No reference counts
+    (numba's ``_nrt=False``): the kernel allocates nothing, its callees neither, except the
+    stages that need to (compiled on their own).
     """  # pragma: no cover - compiled
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     q, v, a, tau, g, qn, vn, frozen = state
+    LF, LI, cdyn, GF, GI, lim = law
+    t, Qd, Vd, Ad, D = grid
     Nq, Nv = noise
     B, n = q.shape
+    N, C, hold, rk4, disturbed, noisy = cfg.N, cfg.C, cfg.hold, cfg.rk4, cfg.disturbed, cfg.noisy
     sens = sensor.state
-    tc = np.empty((B, n))  # with a delay, the torque computed at this update
-    law_tau = tc if sensor.delay else tau
+    s_prev, s_filter, s_tau, s_kp, s_kv, s_kp_on, s_kv_on = (
+        sens[0], sens[1], sens[2], sens[3], sens[4], sens[5], sens[6],
+    )  # fmt: skip
+    delay = sensor.delay
+    tc, x, stage, w, w2 = scratch
+    law_tau = tc if delay else tau
     r_stage = sensor.r if sensor.on else -1.0  # the RK4 stages' encoder
-    ref = np.empty((3, B, n))  # q_d, v_d, a_d of the step, one row per plant
-    meas = np.empty((2, B, n))  # the measured q, v
-    work = np.empty((3, B, n))  # e, e', the torque before the limit
-    x = np.empty((B, n))
-    Kp, Kv = (sens[5], sens[6]) if sensor.delay else (g[1], g[2])  # the gains logged
-    stride = 2 if cfg.rk4 else 1  # RK4 samples the reference on the half-step grid
-    # RK4 stages: their own work arrays (the logged torque and gains are the step's)
-    g2 = np.empty((3, B, n))
-    ref2 = np.empty((3, B, n))
-    work2 = np.empty((3, B, n))
-    stage = np.empty((8, B, n))  # qs, vs, as, sum_v, sum_a, tau_s, measured qs, vs
+    qm, vm = w.qm, w.vm
+    g1, g2 = g[1], g[2]
+    Kp, Kv = (s_kp_on, s_kv_on) if delay else (g1, g2)  # the gains logged
+    stride = 2 if rk4 else 1  # RK4 samples the reference on the half-step grid
     while True:
         i = stride * k
         if euler_first == 0:
-            if k % cfg.hold == 0:
-                if cfg.noisy:
+            if k % hold == 0:
+                if noisy:
                     if cur >= Nq.shape[0]:
                         st[0], st[1], st[2], st[3] = k, row, cur, 0
                         return NEED_NOISE
                     for b in range(B):
                         for j in range(n):
-                            meas[0, b, j] = q[b, j] + Nq[cur, b, j]
-                            meas[1, b, j] = v[b, j] + Nv[cur, b, j]
+                            qm[b, j] = q[b, j] + Nq[cur, b, j]
+                            vm[b, j] = v[b, j] + Nv[cur, b, j]
                     cur += 1
                 else:
-                    meas[0] = q
-                    meas[1] = v
+                    _copy(qm, q)
+                    _copy(vm, v)
                 first = st[5] == 1
                 if sensor.on:
-                    qm, vm = _measure(meas[0], meas[1], sensor.r, sensor.difference,
-                                      sensor.alpha, sensor.Ts, first, sensor.v0, sens[0],
-                                      sens[1])  # fmt: skip
-                    meas[0] = qm
-                    meas[1] = vm
+                    _measure_into(qm, vm, sensor.r, sensor.difference, sensor.alpha, sensor.Ts,
+                                  first, sensor.v0, s_prev, s_filter)  # fmt: skip
                 st[5] = 0
-                _rows_into(grid.Qd, i, ref[0])
-                _rows_into(grid.Vd, i, ref[1])
-                _rows_into(grid.Ad, i, ref[2])
-                s = _control(grid.t[k], meas[0], meas[1], ref, law_fn, gains_fn, law, g,
-                             work, law_tau)  # fmt: skip
+                _row_into(Qd, i, w.qd)
+                _row_into(Vd, i, w.vd)
+                _row_into(Ad, i, w.ad)
+                s = _control(t[k], w, law_fn, gains_fn, LF, LI, cdyn, GF, GI, lim, law_tau)
                 if s != OK:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return _code(s)
-                if sensor.delay:  # SensorState.apply: the previous update's torque and gains
+                if delay:  # SensorState.apply: the previous update's torque and gains
                     if first:
-                        sens[2] = tc
-                        sens[3] = g[1]
-                        sens[4] = g[2]
-                    tau[:] = sens[2]
-                    sens[5] = sens[3]
-                    sens[6] = sens[4]
-                    sens[2] = tc
-                    sens[3] = g[1]
-                    sens[4] = g[2]
-            s = _plant(plant, q, v, tau, grid.D, i, cfg.disturbed, x, a)
+                        _copy(s_tau, tc)
+                        _copy(s_kp, g1)
+                        _copy(s_kv, g2)
+                    _copy(tau, s_tau)
+                    _copy(s_kp_on, s_kp)
+                    _copy(s_kv_on, s_kv)
+                    _copy(s_tau, tc)
+                    _copy(s_kp, g1)
+                    _copy(s_kv, g2)
+            s = _plant(plant, q, v, tau, D, i, disturbed, x, a)
             if s != OK:
                 st[0], st[1], st[2], st[3] = k, row, cur, 0
                 return _code(s)
-            log.q[row] = q
-            log.v[row] = v
-            log.a[row] = a
-            log.tau[row] = tau
-            log.Kp[row] = Kp
-            log.Kv[row] = Kv
-            if row == cfg.C or k == cfg.N:
+            _put(log.q, row, q)
+            _put(log.v, row, v)
+            _put(log.a, row, a)
+            _put(log.tau, row, tau)
+            _put(log.Kp, row, Kp)
+            _put(log.Kv, row, Kv)
+            if row == C or k == N:
                 st[0], st[1], st[2], st[3] = k, row, cur, 1
                 return CHUNK_END
         euler_first = 0
-        if cfg.rk4:
+        if rk4:
             last = cur - 1  # the noise of the last control update, held over the stages
             s = _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a,
-                            tau, r_stage, g2, ref2, work2, stage, x)  # fmt: skip
+                            tau, r_stage, w2, stage, x)  # fmt: skip
             if s != OK:
                 st[0], st[1], st[2], st[3] = k, row, cur, 1
                 return _code(s)
@@ -339,7 +396,7 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
                     for j in range(n):
                         qn[b, j] = q[b, j]
                         vn[b, j] = 0.0
-        q[:] = qn
-        v[:] = vn
+        _copy(q, qn)
+        _copy(v, vn)
         k += 1
         row += 1

@@ -254,6 +254,19 @@ def _measure(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma:
     """
     qm = np.empty_like(q)
     vm = np.empty_like(q)
+    _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, qm, vm)
+    return qm, vm
+
+
+@njit(cache=True, _nrt=False)
+def _measure_into(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma: no cover
+    """:func:`_measure` written over q, v (the noisy state in, the measurement out)."""
+    _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, q, v)
+
+
+@njit(cache=True, _nrt=False)
+def _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, qm, vm):  # pragma: no cover
+    """The body of :func:`_measure`, into qm, vm (which may be q, v: elementwise)."""
     for b in range(q.shape[0]):
         for j in range(q.shape[1]):
             x = q[b, j]
@@ -269,4 +282,3 @@ def _measure(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma:
             vm[b, j] = y
             q_prev[b, j] = x
             v_f[b, j] = y
-    return qm, vm

@@ -6,8 +6,9 @@ control update it calls two compiled stages that the controller hands in
 
 1. the **gain stage** ``gains(e, e', a_d, F, I, g) -> status`` writes
    :math:`g_0 = \ddot q_d + K_v \dot e + K_p e` (rad/s^2), :math:`g_1 = K_p`,
-   :math:`g_2 = K_v`, all (B, n), from :math:`e = q_d - q_m`, :math:`\dot e = \dot q_d - \dot
-   q_m`; F (float64) and I (int64) are its parameters, flat;
+   :math:`g_2 = K_v` from :math:`e = q_d - q_m`, :math:`\dot e = \dot q_d - \dot q_m`, all
+   flat in row-major order (element b n + j is joint j of row b; g is (3 B n,)); F (float64)
+   and I (int64) are its parameters, flat;
 2. the **law stage** ``law(t, q_m, v_m, q_d, v_d, a_d, g, F, I, dyn, tau) -> status`` writes
    the torque (B, n), N m, before the controller's limit; ``dyn`` is the controller's own
    model as a :data:`DYN` tuple, reached through :func:`inverse_dynamics` and
@@ -38,7 +39,6 @@ from numba.core.types.function_type import WrapperAddressProtocol
 from numba.experimental.function_type import _get_wrapper_address
 
 from ..model import native
-from ..model.friction import sign_friction_into
 
 __all__ = [
     "BAD_INPUT",
@@ -70,21 +70,26 @@ _I1 = types.int64[::1]
 #: address, world, callback slot (-1: the generated dynamics)]; handles (R,) the rows'
 #: parameter rows; Fv, Fc (R, n) the sign-friction coefficients.
 DYN = types.Tuple((_I1, _I1, _B2, _B2))
-#: gains(e, e', a_d, F, I, g (3, B, n)) -> status
-GAINS_SIGNATURE = types.int64(_B2, _B2, _B2, _F1, _I1, _B3)
+#: gains(e, e', a_d (B n,), F, I, g (3 B n,)) -> status
+GAINS_SIGNATURE = types.int64(_F1, _F1, _F1, _F1, _I1, _F1)
 #: law(t, q_m, v_m, q_d, v_d, a_d, g (3, B, n), F, I, dyn, tau) -> status
 LAW_SIGNATURE = types.int64(types.float64, _B2, _B2, _B2, _B2, _B2, _B3, _F1, _I1, DYN, _B2)
 
 
-def _compile(fn: Any, signature: Any) -> Any:
+def _compile(fn: Any, signature: Any, **options: Any) -> Any:
     """njit(signature) of fn, cached on disk where numba can locate its source (a file or a
     notebook cell; code run by ``exec`` compiles in every process)."""
     try:
-        return njit(signature, cache=True, error_model="numpy")(fn)
+        return njit(signature, cache=True, error_model="numpy", **options)(fn)
     except RuntimeError as exc:
         if "cannot cache" not in str(exc):
             raise
-        return njit(signature, error_model="numpy")(fn)
+        return njit(signature, error_model="numpy", **options)(fn)
+
+
+def _lean(signature: Any) -> Any:
+    """Compile a built-in stage that allocates nothing, without reference counts."""
+    return lambda fn: _compile(fn, signature, _nrt=False)
 
 
 def gain_stage(fn: Any) -> Any:
@@ -191,15 +196,49 @@ def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: A
     return _guarded(slot, job)
 
 
-# ---- the dynamics stage -------------------------------------------------------------------
+# ---- the dynamics stage ----------------------------------------------------------------
+# The generated path allocates nothing and runs without reference counts (numba's
+# _nrt=False); a callback (object mode) is a function of its own, with them.
 @njit(cache=True, error_model="numpy")
+def _inverse_callback(slot, q, v, a, out):  # pragma: no cover - compiled
+    with objmode(s="int64"):
+        s = _py_inverse(slot, q, v, a, out)
+    return s
+
+
+@njit(cache=True, error_model="numpy")
+def _forward_callback(slot, q, v, tau, out):  # pragma: no cover - compiled
+    with objmode(s="int64"):
+        s = _py_forward(slot, q, v, tau, out)
+    return s
+
+
+@njit(cache=True, error_model="numpy")
+def _friction_callback(slot, v, tau):  # pragma: no cover - compiled
+    with objmode(s="int64"):
+        s = _py_friction(slot, v, tau)
+    return s
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _sign_friction(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
+    """out = tau + sign (Fv v + Fc sign(v)), (B, n); Fv, Fc (1 or B, n); out may be tau."""
+    shared = Fv.shape[0] == 1
+    for b in range(v.shape[0]):
+        r = 0 if shared else b
+        for j in range(v.shape[1]):
+            x = v[b, j]
+            s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
+            f = Fv[r, j] * x + Fc[r, j] * s
+            out[b, j] = tau[b, j] + f if sign > 0 else tau[b, j] - f
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     """out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
     if ints[3] >= 0:
-        with objmode(s="int64"):
-            s = _py_inverse(ints[3], q, v, a, out)
-        return s
+        return _inverse_callback(ints[3], q, v, a, out)
     B, n = q.shape
     one = handles.shape[0] == 1
     step = n * 8
@@ -210,15 +249,13 @@ def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     return OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     """out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
     ints, handles, Fv, Fc = dyn
     if ints[3] >= 0:
-        with objmode(s="int64"):
-            s = _py_forward(ints[3], q, v, tau, out)
-        return s
-    sign_friction_into(Fv, Fc, v, tau, -1.0, x)
+        return _forward_callback(ints[3], q, v, tau, out)
+    _sign_friction(Fv, Fc, v, tau, -1.0, x)
     B, n = q.shape
     one = handles.shape[0] == 1
     step = n * 8
@@ -230,15 +267,13 @@ def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     return OK
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def add_friction(dyn, v, tau):  # pragma: no cover - compiled
     """tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
     ints, _, Fv, Fc = dyn
     if ints[3] >= 0:
-        with objmode(s="int64"):
-            s = _py_friction(ints[3], v, tau)
-        return s
-    sign_friction_into(Fv, Fc, v, tau, 1.0, tau)
+        return _friction_callback(ints[3], v, tau)
+    _sign_friction(Fv, Fc, v, tau, 1.0, tau)
     return OK
 
 
@@ -278,13 +313,12 @@ class DynamicsStage:
 
 
 # ---- the two stages every run can use -----------------------------------------------------
-@gain_stage
+@_lean(GAINS_SIGNATURE)
 def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
     """No gains: Kp, Kv logged as NaN (a Python law writes its own after this stage)."""
-    for b in range(e.shape[0]):
-        for j in range(e.shape[1]):
-            g[1, b, j] = np.nan
-            g[2, b, j] = np.nan
+    N = e.size
+    for i in range(N, 3 * N):
+        g[i] = np.nan
     return OK
 
 
@@ -325,7 +359,8 @@ class LawStage:
 @njit(cache=True)
 def _evaluate(law_fn, gains_fn, t, q, v, qd, vd, ad, F, I, dyn, GF, GI, g, tau):  # noqa: E741
     """The gain stage, then the law, once (outside the kernel)."""  # pragma: no cover
-    s = gains_fn(qd - q, vd - v, ad, GF, GI, g)
+    N = q.size
+    s = gains_fn((qd - q).reshape(N), (vd - v).reshape(N), ad.reshape(N), GF, GI, g.reshape(3 * N))
     if s != OK:
         return s
     return law_fn(t, q, v, qd, vd, ad, g, F, I, dyn, tau)
