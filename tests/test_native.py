@@ -401,25 +401,23 @@ def rz_robot():
     return pf.Robot(m, name="rz3")
 
 
-def test_a_refused_model_runs_the_python_loop_and_compiled_says_why(ball_robot, rz_robot):
+def test_a_refused_model_runs_through_pinocchio_in_the_kernel_and_says_why(ball_robot, rz_robot):
     ref = pf.QuinticTrajectory([0.0, 0.0, 0.0], [0.2, -0.1, 0.3], 0.2)
     kw = dict(dt=1e-3, t_final=0.05, **QUIET)
-    for plant, ctrl_robot, prefix in (
-        (ball_robot, ball_robot, "controller model"),  # the controller's model is asked first
-        (ball_robot, rz_robot, "plant"),
-    ):
-        ctrl = pf.classical_ctc(ctrl_robot)
-        auto = pf.simulate(plant, ctrl, ref, **kw)
-        why = f"{prefix}: joint 'ball' is a JointModelSphericalZYX"
-        assert auto.meta["engine"].startswith(f"python ({why}")
-        python = pf.simulate(plant, ctrl, ref, engine="python", **kw)
-        np.testing.assert_array_equal(auto.q, python.q)
-        assert np.abs(auto.q).max() > 1e-4  # it moved
-        with pytest.raises(ConfigurationError, match=f"does not apply to this run: {why}"):
-            pf.simulate(plant, ctrl, ref, engine="compiled", **kw)
-    # the controller's arm has generated dynamics: that run is compiled
+    why = "joint 'ball' is a JointModelSphericalZYX"
+    for plant, ctrl_robot in ((ball_robot, ball_robot), (ball_robot, rz_robot)):
+        res = pf.simulate(plant, pf.classical_ctc(ctrl_robot), ref, **kw)
+        assert res.meta["plant_dynamics"].startswith(why)
+        assert res.meta["law"] == "compiled"
+        assert np.abs(res.q).max() > 1e-4  # it moved
+        # the log is self-consistent: a[k] is pin.aba at (q[k], v[k], tau[k] - F(v[k]))
+        k = 30
+        model, data = plant.model, plant.model.createData()
+        f = plant.viscous_friction * res.v[k] + plant.coulomb_friction * np.sign(res.v[k])
+        a = pin.aba(model, data, res.q[k], res.v[k], res.tau[k] - f)
+        np.testing.assert_allclose(res.a[k], a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
     ok = pf.simulate(rz_robot, pf.classical_ctc(rz_robot), ref, **kw)
-    assert ok.meta["engine"] == "compiled" and ok.meta["method"] == "native"
+    assert ok.meta["plant_dynamics"] == "generated" and ok.meta["method"] == "native"
 
 
 # ---------------------------------------------------------------------------- pickling
@@ -461,14 +459,17 @@ def test_an_unpickled_robot_runs_the_compiled_step_to_the_same_numbers(puma):
 
 # ---------------------------------------------------------------------------- switches
 def test_native_off_by_environment(monkeypatch, puma):
+    on = pf.simulate(puma, pf.fuzzy_ctc(puma), "paper", 0.2, 1e-3, **QUIET)
     monkeypatch.setenv("PUMA_FUZZY_NATIVE", "0")
     assert not native.available()
     assert native.status() == "native step off (PUMA_FUZZY_NATIVE=0)"
-    ctrl = pf.classical_ctc(puma)
-    res = pf.simulate(puma, ctrl, "paper", 0.02, 1e-3, **QUIET)
-    assert res.meta["engine"] == "python (native step off (PUMA_FUZZY_NATIVE=0))"
-    with pytest.raises(ConfigurationError, match="engine='compiled' does not apply"):
-        pf.simulate(puma, ctrl, "paper", 0.02, 1e-3, engine="compiled", **QUIET)
+    off = pf.simulate(puma, pf.fuzzy_ctc(puma), "paper", 0.2, 1e-3, **QUIET)
+    assert off.meta["plant_dynamics"] == "native step off (PUMA_FUZZY_NATIVE=0)"
+    assert on.meta["plant_dynamics"] == "generated"
+    # Pinocchio's bindings (a callback stage) and the generated code: one loop, same run
+    for name in ("q", "v", "a", "tau", "Kp"):
+        x, y = getattr(on, name), getattr(off, name)
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-12 * np.abs(x).max(), err_msg=name)
     monkeypatch.setenv("PUMA_FUZZY_NATIVE", "1")
     assert native.available()
     assert native.status().startswith("generated dynamics ready: ")

@@ -32,7 +32,7 @@ from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
-ENGINES = ("auto", "python", "compiled")  # deprecated: one loop runs every simulation
+ENGINES = ("auto", "python", "compiled")  # deprecated: one loop (sim/kernel.py) runs every run
 from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
@@ -182,6 +182,20 @@ def _check_memory(
         )
 
 
+def _engine(engine: str) -> str:
+    """Check the deprecated ``engine=``; warn for a value other than "auto"."""
+    engine = _choice("engine", engine, ENGINES)
+    if engine != "auto":
+        warnings.warn(
+            f"engine={engine!r} is deprecated since 0.2.0 and removed in 0.3.0: one compiled "
+            "loop runs every simulation (a Python torque() runs inside it as a callback); "
+            "drop the argument",
+            DeprecationWarning,
+            stacklevel=4,
+        )
+    return engine
+
+
 def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in allowed:
         raise ConfigurationError(f"{name} must be one of {allowed}; got {value!r}")
@@ -318,11 +332,11 @@ def simulate_batch(
             to ``simulate``; "world" agrees to rounding, about 1e-15 relative).
         workers: processes sharing the plants (fork; Linux). None: the cores available when
             the run is big enough (B >= 64 and more than about 1 s of work), else 1.
-        engine: ``"auto"`` (the compiled step, :mod:`~puma_fuzzy.sim.compiled_step`, where it
-            applies: Euler or RK4, any sensor, a built-in controller, the native
-            library built; else the Python loop), ``"python"`` (always the Python loop) or
-            ``"compiled"`` (refused with the reason where it does not apply). Same numbers
-            to rounding; ``result.meta["engine"]`` says which ran.
+        engine: deprecated since 0.2.0 (removed in 0.3.0): one loop, the compiled kernel
+            (:mod:`~puma_fuzzy.sim.kernel`), runs every simulation; a value other than
+            ``"auto"`` warns and changes nothing. ``result.meta["law"]`` says whether the
+            controller's law ran compiled or as a Python callback, ``meta["plant_dynamics"]``
+            whether the plants' dynamics are generated (else why not).
         meta: extra metadata stored in the result.
 
     Returns:
@@ -538,7 +552,7 @@ def _settings(
     convention = _choice("convention", convention, ("world", "local"))
     on_divergence = _choice("on_divergence", on_divergence, ("raise", "flag"))
     on_interrupt = _choice("on_interrupt", on_interrupt, ("raise", "return"))
-    engine = _choice("engine", engine, ENGINES)
+    engine = _engine(engine)
     limit = _limit(divergence_limit)
     every, names, dtype = _log_choice(log_every, signals, log_dtype)
     _check_memory(N, B, n, integrator, every, names, dtype, disturbance, max_log_bytes)

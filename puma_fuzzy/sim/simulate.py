@@ -77,8 +77,8 @@ def simulate(
         on_interrupt: Ctrl-C: ``"raise"`` :class:`SimulationInterrupted` carrying ``.result``,
             or ``"return"`` the partial result (with a warning).
         max_log_bytes: refuse a run whose log would exceed this many bytes.
-        engine: ``"auto"``, ``"python"`` or ``"compiled"``: see
-            :func:`~puma_fuzzy.simulate_batch` (the compiled step where it applies).
+        engine: deprecated since 0.2.0, removed in 0.3.0 (one loop runs every simulation;
+            see :func:`~puma_fuzzy.simulate_batch`).
         meta: extra metadata stored in the result (e.g. the scenario name).
         quiet: deprecated since 0.2.0, removed in 0.3.0; use ``progress=False``.
 

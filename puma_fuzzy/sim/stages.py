@@ -29,12 +29,15 @@ a registry of callbacks (:func:`register`), released after the run.
 
 from __future__ import annotations
 
+import ctypes
 import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, objmode, types
+from numba.extending import intrinsic
 from numba.core.types.function_type import WrapperAddressProtocol
 from numba.experimental.function_type import _get_wrapper_address
 
@@ -67,8 +70,8 @@ _B3 = types.float64[:, :, ::1]  # (3, B, n)
 _F1 = types.float64[::1]
 _I1 = types.int64[::1]
 #: A model as the kernel sees it: (ints, handles, Fv, Fc). ints = [rnea address, aba
-#: address, world, callback slot (-1: the generated dynamics)]; handles (R,) the rows'
-#: parameter rows; Fv, Fc (R, n) the sign-friction coefficients.
+#: address, world, callback slot (-1: the generated dynamics), friction callback address];
+#: handles (R,) the rows' parameter rows; Fv, Fc (R, n) the sign-friction coefficients.
 DYN = types.Tuple((_I1, _I1, _B2, _B2))
 #: gains(e, e', a_d (B n,), F, I, g (3 B n,)) -> status
 GAINS_SIGNATURE = types.int64(_F1, _F1, _F1, _F1, _I1, _F1)
@@ -161,21 +164,21 @@ def _guarded(slot: int, job: Any) -> int:
 
 def _py_inverse(slot: int, q: np.ndarray, v: np.ndarray, a: np.ndarray, out: np.ndarray) -> int:
     def job(model: Any) -> None:
-        out[:] = model.inverse_dynamics(q.copy(), v.copy(), a.copy(), False)
+        out[:] = model.inverse_dynamics(q, v, a, False)
 
     return _guarded(slot, job)
 
 
 def _py_forward(slot: int, q: np.ndarray, v: np.ndarray, tau: np.ndarray, out: np.ndarray) -> int:
     def job(model: Any) -> None:
-        out[:] = model.forward_dynamics(q.copy(), v.copy(), tau.copy())
+        out[:] = model.forward_dynamics(q, v, tau)
 
     return _guarded(slot, job)
 
 
 def _py_friction(slot: int, v: np.ndarray, tau: np.ndarray) -> int:
     def job(model: Any) -> None:
-        tau[:] = tau + model.friction(v.copy())
+        tau[:] = tau + model.friction(v)
 
     return _guarded(slot, job)
 
@@ -185,7 +188,7 @@ def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: A
 
     def job(ctrl: Any) -> None:
         command = ctrl.law()
-        tau[:] = command(t, q.copy(), v.copy(), qd.copy(), vd.copy(), ad.copy())
+        tau[:] = command(t, q, v, qd, vd, ad)
         gains = ctrl.logged_gains()
         if gains is None:
             g[1:] = np.nan
@@ -199,25 +202,45 @@ def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: A
 # ---- the dynamics stage ----------------------------------------------------------------
 # The generated path allocates nothing and runs without reference counts (numba's
 # _nrt=False); a callback (object mode) is a function of its own, with them.
-@njit(cache=True, error_model="numpy")
-def _inverse_callback(slot, q, v, a, out):  # pragma: no cover - compiled
-    with objmode(s="int64"):
-        s = _py_inverse(slot, q, v, a, out)
-    return s
+# A model without generated dynamics: Pinocchio's Python bindings behind C function pointers
+# (ctypes callbacks), called like the generated functions from code without reference counts.
+_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64,
+                             ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
-def _forward_callback(slot, q, v, tau, out):  # pragma: no cover - compiled
-    with objmode(s="int64"):
-        s = _py_forward(slot, q, v, tau, out)
-    return s
+def _rows(addr: int, B: int, n: int) -> np.ndarray:
+    """The (B, n) float64 array at address addr (a view of the kernel's memory)."""
+    return np.frombuffer((ctypes.c_double * (B * n)).from_address(addr), dtype=np.float64).reshape(B, n)
 
 
-@njit(cache=True, error_model="numpy")
-def _friction_callback(slot, v, tau):  # pragma: no cover - compiled
-    with objmode(s="int64"):
-        s = _py_friction(slot, v, tau)
-    return s
+def _inverse_cb(slot: int, B: int, n: int, q: int, v: int, a: int, out: int) -> int:
+    return _py_inverse(slot, _rows(q, B, n), _rows(v, B, n), _rows(a, B, n), _rows(out, B, n))
+
+
+def _forward_cb(slot: int, B: int, n: int, q: int, v: int, tau: int, out: int) -> int:
+    return _py_forward(slot, _rows(q, B, n), _rows(v, B, n), _rows(tau, B, n), _rows(out, B, n))
+
+
+def _friction_cb(slot: int, B: int, n: int, v: int, tau: int, _a: int, _b: int) -> int:
+    return _py_friction(slot, _rows(v, B, n), _rows(tau, B, n))
+
+
+_CALLBACKS = tuple(_CALLBACK(f) for f in (_inverse_cb, _forward_cb, _friction_cb))
+_CALLBACK_ADDRESSES = tuple(int(ctypes.cast(c, ctypes.c_void_p).value or 0) for c in _CALLBACKS)
+
+
+@intrinsic
+def _call(typingctx, fn, slot, B, n, p1, p2, p3, p4):  # type: ignore[no-untyped-def]
+    """fn(slot, B, n, p1, p2, p3, p4) -> int64 through the address fn (all int64)."""
+    sig = types.int64(fn, slot, B, n, p1, p2, p3, p4)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        i64 = ir.IntType(64)
+        fnty = ir.FunctionType(i64, [i64] * 7)
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(f, list(args[1:]))
+
+    return sig, codegen
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -237,9 +260,10 @@ def _sign_friction(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     """out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
-    if ints[3] >= 0:
-        return _inverse_callback(ints[3], q, v, a, out)
     B, n = q.shape
+    if ints[3] >= 0:
+        return _call(ints[0], ints[3], B, n, q.ctypes.data, v.ctypes.data, a.ctypes.data,
+                     out.ctypes.data)  # fmt: skip
     one = handles.shape[0] == 1
     step = n * 8
     for b in range(B):
@@ -253,10 +277,11 @@ def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
 def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     """out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
     ints, handles, Fv, Fc = dyn
-    if ints[3] >= 0:
-        return _forward_callback(ints[3], q, v, tau, out)
-    _sign_friction(Fv, Fc, v, tau, -1.0, x)
     B, n = q.shape
+    if ints[3] >= 0:
+        return _call(ints[1], ints[3], B, n, q.ctypes.data, v.ctypes.data, tau.ctypes.data,
+                     out.ctypes.data)  # fmt: skip
+    _sign_friction(Fv, Fc, v, tau, -1.0, x)
     one = handles.shape[0] == 1
     step = n * 8
     for b in range(B):
@@ -272,7 +297,8 @@ def add_friction(dyn, v, tau):  # pragma: no cover - compiled
     """tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
     ints, _, Fv, Fc = dyn
     if ints[3] >= 0:
-        return _friction_callback(ints[3], v, tau)
+        B, n = v.shape
+        return _call(ints[4], ints[3], B, n, v.ctypes.data, tau.ctypes.data, 0, 0)
     _sign_friction(Fv, Fc, v, tau, 1.0, tau)
     return OK
 
@@ -293,18 +319,19 @@ class DynamicsStage:
         """The stage of a :class:`~puma_fuzzy.contracts.Dynamics` (a callback if need be)."""
         rows = model.native_rows()
         if not isinstance(rows, str):
-            ints = np.array([rows.rnea_fn, rows.aba_fn, rows.world, -1], dtype=np.int64)
+            ints = np.array([rows.rnea_fn, rows.aba_fn, rows.world, -1, 0], dtype=np.int64)
             return cls((ints, rows.handles, rows.Fv, rows.Fc), None)
         slot = register(model)
         z = np.zeros((1, 1))
-        ints = np.array([0, 0, 0, slot], dtype=np.int64)
+        inverse, forward, friction = _CALLBACK_ADDRESSES
+        ints = np.array([inverse, forward, 0, slot, friction], dtype=np.int64)
         return cls((ints, np.zeros(1, np.int64), z, z), rows, [slot])
 
     @classmethod
     def unused(cls) -> DynamicsStage:
         """A placeholder of the stage's types, for a law that reaches no model."""
         z = np.zeros((1, 1))
-        return cls((np.array([0, 0, 0, -1], dtype=np.int64), np.zeros(1, np.int64), z, z), None)
+        return cls((np.array([0, 0, 0, -1, 0], dtype=np.int64), np.zeros(1, np.int64), z, z), None)
 
     def release(self) -> None:
         """Forget the callback, if any."""
@@ -325,8 +352,12 @@ def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
 @law_stage
 def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
     """The controller registered in slot I[0]: its ``command`` and ``logged_gains`` in Python."""
+    gc, tc = g.copy(), np.empty(tau.shape)
+    qc, vc, qdc, vdc, adc = q.copy(), v.copy(), qd.copy(), vd.copy(), ad.copy()
     with objmode(s="int64"):
-        s = _py_law(I[0], t, q, v, qd, vd, ad, g, tau)
+        s = _py_law(I[0], t, qc, vc, qdc, vdc, adc, gc, tc)
+    g[:] = gc
+    tau[:] = tc
     return s
 
 
