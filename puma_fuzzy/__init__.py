@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Any
 
 from . import _compat, contracts, control, errors, fuzzy, model, results, sim, studies, viz
-from .contracts import Controller
+from .control.base import Controller, GainScheduler
 from .control.controllers import (
     ComputedTorqueController,
     PDGravityController,
@@ -139,6 +139,7 @@ __all__ = [
     "CONTROLLERS",
     "CallableDisturbance",
     "Controller",
+    "GainScheduler",
     "SimulationInterrupted",
     "contracts",
     "CallableTrajectory",

@@ -37,6 +37,13 @@ class ModelError(PumaFuzzyError, ValueError):
         return (type(self), (str(self), self.element))
 
 
+class NativeUnavailable(PumaFuzzyError):
+    """A model's generated dynamics cannot be had; the message says why.
+
+    Not a failure of a run: the simulator then reaches the model through Pinocchio's bindings.
+    """
+
+
 class UnsupportedJointError(ModelError):
     """A joint the toolkit cannot simulate faithfully (floating, planar, spherical, mimic).
 

@@ -251,7 +251,7 @@ def test_controller_model_per_plant_and_fixed_gains_per_plant(puma, plants):
         assert np.abs(res.plant(i).e[-1]).max() < 1e-2
 
 
-class _ScaledScheduler(pf.contracts.GainScheduler):
+class _ScaledScheduler(pf.GainScheduler):
     """Reference for kp_scale/kv_scale: the same scheduler with scaled outputs."""
 
     def __init__(self, base, kp, kv):

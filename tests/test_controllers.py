@@ -2,7 +2,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from puma_fuzzy.contracts import GainScheduler
+from puma_fuzzy import GainScheduler
 from puma_fuzzy.control.controllers import (
     PAPER_KP,
     PAPER_KV,
@@ -127,7 +127,7 @@ def test_controller_errors(puma):
     ):
         ComputedTorqueController(puma, scheduler=ConstScheduler(1, 1, n=2))
     with pytest.raises(
-        ConfigurationError, match=r"scheduler must be a puma_fuzzy.contracts.GainScheduler"
+        ConfigurationError, match=r"scheduler must be a puma_fuzzy.control.base.GainScheduler"
     ):
         ComputedTorqueController(puma, scheduler=object())
     with pytest.raises(InputError, match=r"q must have shape \(3,\) for one state or \(B, 3\)"):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from puma_fuzzy.contracts import GainScheduler
+from puma_fuzzy import GainScheduler
 from puma_fuzzy.control.controllers import ComputedTorqueController, classical_ctc
 from puma_fuzzy.errors import ConfigurationError
 from puma_fuzzy.sim.simulate import simulate

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.contracts import Controller
+from puma_fuzzy import Controller
 from puma_fuzzy.studies.executors import WorkersLost, run_tasks
 from puma_fuzzy.studies.uncertainty import PlantUncertainty, Uniform
 

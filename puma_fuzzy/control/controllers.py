@@ -18,7 +18,7 @@ N m/rad and N m s/rad.
 Optional saturation clips each torque to ``[-tau_limit, tau_limit]`` (``"urdf"``: the
 robot's effort limits).
 
-Both are :class:`~puma_fuzzy.contracts.Controller` subclasses: ``torque(t, q, v, q_d, v_d,
+Both are :class:`~puma_fuzzy.control.base.Controller` subclasses: ``torque(t, q, v, q_d, v_d,
 a_d) -> tau`` on (B, n) arrays, evaluated on ``self.model`` (the controller's model of each
 row, bound by the simulator), the same code for one plant and for a batch. Gains may be per
 row ((B, n): one candidate per batch row).
@@ -32,9 +32,9 @@ import numpy as np
 from numba import njit
 
 from .._validation import finite_array, per_joint
-from ..contracts import Controller, GainScheduler
-from ..sim.stages import LawStage
 from ..errors import ConfigurationError, InputError
+from ..sim.stages import LawStage
+from .base import Controller, GainScheduler
 
 __all__ = [
     "ComputedTorqueController",
@@ -97,7 +97,7 @@ def pd_command_into(q, v, qd, vd, ad, Kp, Kv, out):  # pragma: no cover - compil
 
 
 def fixed_gain_stage(Kp: np.ndarray, Kv: np.ndarray, n: int) -> tuple[Any, np.ndarray, np.ndarray]:
-    """The gain stage :func:`~.laws.fixed_gains` of gains (n,) or (B, n): Kp | Kv, [rows]."""
+    """Return the gain stage :func:`~.laws.fixed_gains` of gains (n,) or (B, n)."""
     from . import laws
 
     kp, kv = np.asarray(Kp, float).reshape(-1, n), np.asarray(Kv, float).reshape(-1, n)
@@ -130,7 +130,7 @@ class ComputedTorqueController(Controller):
         robot: the model the controller believes in.
         Kp, Kv: fixed diagonal gains (1/s^2, 1/s): scalar, (n,) or (B, n) per row; ignored
             with a scheduler.
-        scheduler: a :class:`~puma_fuzzy.contracts.GainScheduler`, evaluated at every
+        scheduler: a :class:`~puma_fuzzy.control.base.GainScheduler`, evaluated at every
             control step.
         friction_compensation: add the model's friction F(v) to the torque.
         torque_limit: None, ``"urdf"`` (robot.tau_max) or N m per joint.
@@ -166,7 +166,7 @@ class ComputedTorqueController(Controller):
         if scheduler is not None:
             if not isinstance(scheduler, GainScheduler):
                 raise ConfigurationError(
-                    f"scheduler must be a puma_fuzzy.contracts.GainScheduler (subclass it and "
+                    f"scheduler must be a puma_fuzzy.control.base.GainScheduler (subclass it and "
                     f"override gains(e, edot) -> (Kp, Kv)); got {scheduler!r}"
                 )
             m = getattr(scheduler, "n_joints", n)
@@ -222,7 +222,7 @@ class ComputedTorqueController(Controller):
         """Return the CTC law (:func:`~.laws.ctc_law`) with fixed or scheduled gains.
 
         None (its ``torque`` runs in Python) with gain scales, a scheduler without a gain
-        stage (:meth:`~puma_fuzzy.contracts.GainScheduler.gain_stage`), or an overridden
+        stage (:meth:`~puma_fuzzy.control.base.GainScheduler.gain_stage`), or an overridden
         ``torque`` or ``command``.
         """
         from . import laws
@@ -286,7 +286,7 @@ class PDGravityController(Controller):
         return self.Kp, self.Kv
 
     def law_stage(self, n_rows: int) -> LawStage | None:
-        """Return the law :func:`~.laws.pd_gravity_law` (None when a subclass overrides a method)."""
+        """Return :func:`~.laws.pd_gravity_law` (None when a subclass overrides a method)."""
         from . import laws
 
         own = PDGravityController

@@ -1,7 +1,7 @@
 r"""The built-in control laws and gain schedules as stages of the simulation kernel.
 
 Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`); the
-controllers hand them in with their parameters (:meth:`~puma_fuzzy.contracts.Controller.
+controllers hand them in with their parameters (:meth:`~puma_fuzzy.control.base.Controller.
 law_stage`), and the kernel calls them at every control update.
 
 Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`, flat (3 B n,):
@@ -25,8 +25,8 @@ Law stages write the torque, N m, before the limit:
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from .._lean import lean
 from ..fuzzy.kernels import scratch_in, scratch_size
 from ..sim.stages import (
     BAD_INPUT,
@@ -69,12 +69,12 @@ def fuzzy_parameters(Fa: np.ndarray, Ia: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def _systems(Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The two systems' int arrays of packed Ia = sizes(6) | Ip | Iv."""
+    """Return the two systems' int arrays of packed Ia = sizes(6) | Ip | Iv."""
     d = 6 + int(Ia[3])
     return Ia[6:d], Ia[d : d + int(Ia[4])]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _fuzzy_parts(F, I):  # pragma: no cover - compiled
     """``scheduler_kernels._unpack`` and the scratch of both systems, views of F (lean)."""
     a = I[0]
@@ -88,14 +88,14 @@ def _fuzzy_parts(F, I):  # pragma: no cover - compiled
 
 @_lean(GAINS_SIGNATURE)
 def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """The shared fuzzy scheduler's fused kernel (``command_with``); F = Fa | its scratch."""
+    """Run the shared fuzzy scheduler's fused kernel (``command_with``); F = Fa | scratch."""
     Fp, Ip, Fv, Iv, P, n, sp, sv = _fuzzy_parts(F, I)
     return OK if command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, ad, g) < 0 else BAD_INPUT
 
 
 @gain_stage
 def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """A schedule in blocks of rows (``block_args``; fuzzy blocks through the fused kernel)."""
+    """Evaluate a schedule in blocks of rows (``block_args``; fuzzy ones: the fused kernel)."""
     for blk in range(n_blocks(I)):
         fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(F, I, blk, e, ed, ad, g)
         if fuzzy:
@@ -108,7 +108,7 @@ def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 @_lean(LAW_SIGNATURE)
 def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
-    """Computed torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
+    """Compute the CTC torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
     s = inverse_dynamics(dyn, q, v, g[0], tau)
     if s == OK and I[0]:
         s = add_friction(dyn, v, tau)
@@ -128,7 +128,9 @@ def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover 
     B, n = q.shape
     for b in range(B):
         for j in range(n):
-            tau[b, j] = g[1, b, j] * (qd[b, j] - q[b, j]) + g[2, b, j] * (vd[b, j] - v[b, j]) + tau[b, j]
+            tau[b, j] = (
+                g[1, b, j] * (qd[b, j] - q[b, j]) + g[2, b, j] * (vd[b, j] - v[b, j]) + tau[b, j]
+            )
     if I[0]:
         s = add_friction(dyn, v, tau)
     return s

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..contracts import GainScheduler
 from ..errors import ConfigurationError
+from .base import GainScheduler
 from .controllers import per_row_parameter
 from .scheduler_kernels import BLOCK_RAMP
 

@@ -27,11 +27,11 @@ from typing import Any
 import numpy as np
 
 from .._validation import per_joint
-from ..contracts import GainScheduler
 from ..errors import FuzzyError, InputError
 from ..fuzzy.presets import paper_fis, zhao_fis
 from ..fuzzy.system import PARALLEL_THRESHOLD, FuzzySystem, _n_chunks
 from . import scheduler_kernels as K
+from .base import GainScheduler
 
 DEG = math.pi / 180.0  # rad per degree
 

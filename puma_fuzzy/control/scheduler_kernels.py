@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .._lean import lean
+from ..errors import ConfigurationError
 from ..fuzzy.kernels import T_N, defuzz, fire, scratch, table_value
 
 # ---- gain scheduler ---------------------------------------------------------------
@@ -24,7 +26,7 @@ from ..fuzzy.kernels import T_N, defuzz, fire, scratch, table_value
 # 1 linear), kp_lo, kp_hi, kv_lo, kv_hi (output ranges of the two systems).
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _gain(u, kmin, kmax, mapping, lo, hi):
     if mapping == 0:
         r = abs(u) / hi
@@ -104,7 +106,7 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
     return 0, -1
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
     """:func:`schedule_range_with` when both systems are tabulated one-input systems.
 
@@ -235,10 +237,12 @@ BLOCK_RAMP = 2  # RampScheduler: G1, G2, Kp_min, Kp_max, Kv_min, Kv_max, each ro
 _HEAD = 7  # ints per block: kind, row lo, row hi, float lo, float hi, int lo, int hi
 
 
-def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] | str:
+def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Pack blocks (kind, rows, floats, ints) of B rows into (F, I) for :func:`block_args`.
 
-    Returns the reason (a string) when the blocks do not cover B rows.
+    Raises:
+        ConfigurationError: the blocks do not cover B rows.
+
     """
     head = [len(blocks), n]
     fl: list[np.ndarray] = []
@@ -257,7 +261,7 @@ def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] |
         i0 += I.size
         row += rows
     if row != B:
-        return f"the scheduler's blocks cover {row} rows, the run has {B}"
+        raise ConfigurationError(f"the scheduler's blocks cover {row} rows, the run has {B}")
     Fo = np.ascontiguousarray(np.concatenate([np.zeros(0), *fl]))
     Io = np.ascontiguousarray(np.concatenate([np.asarray(head, dtype=np.int64), *il]))
     Fo.setflags(write=False)  # read-only: the types of a scheduler's own packed arrays
@@ -265,7 +269,7 @@ def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray] |
     return Fo, Io
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def n_blocks(I):
     """Return the number of blocks of a packed schedule."""
     return I[0]
@@ -325,7 +329,7 @@ def block_args(F, I, k, e, ed, adf, o):
     return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), es, ds, adf[s:t], ok
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def block_end(F, I, k, ok, o):
     """Write the gains of fuzzy block k from the kernel's output ok (3 m,) into o (3 N,)."""
     N = o.size // 3
@@ -347,7 +351,7 @@ def block_end(F, I, k, ok, o):
             o[2 * N + s + x] = lo + (R[5 * m + x] - lo) * ok[2 * m + x]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def blocks_accel(e, ed, adf, o):
     """a_cmd = a_d + Kv e' + Kp e (the CTC command of every block) into o[:N]."""
     N = e.size

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..contracts import Controller, GainScheduler
 from ..errors import ConfigurationError
+from .base import Controller, GainScheduler
 
 __all__ = ["StackedController", "StackedScheduler"]
 
@@ -97,7 +97,7 @@ class StackedScheduler(GainScheduler):
     def command(
         self, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Each block's :meth:`~puma_fuzzy.contracts.GainScheduler.command`, (B, n) each."""
+        """Each block's :meth:`~puma_fuzzy.control.base.GainScheduler.command`, (B, n) each."""
         self._check(q)
         a = np.empty(q.shape)
         Kp = np.empty(q.shape)

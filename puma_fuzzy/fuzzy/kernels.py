@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .._lean import lean
+
 # ---- header slots of I -------------------------------------------------------------
 N_IN = 0  # number of input variables
 N_SETS = 1  # total number of input sets (all variables)
@@ -77,7 +79,7 @@ HEADER = 43
 METHODS = {"centroid": 0, "centroid_grid": 1, "bisector": 2, "mom": 3, "som": 4, "lom": 5}
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _set_value(F, I, s, x):
     """mu_s(x) of global input set s (max of one-sided limits at vertical edges)."""
     off = I[I[O_BPOFF] + s]
@@ -103,7 +105,7 @@ def _set_value(F, I, s, x):
     return best
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _prepare(F, I, X, i, x):
     """Copy row i of X into x, checking finiteness and clipping to the universes."""
     n_in = I[N_IN]
@@ -121,7 +123,7 @@ def _prepare(F, I, X, i, x):
     return 0
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _fuzzify(F, I, v, x, mu):
     """Memberships of all sets of input v at x (inside the universe) into mu.
 
@@ -155,7 +157,7 @@ def _fuzzify(F, I, v, x, mu):
                 mu[s0 + j] = _set_value(F, I, s0 + j, x)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def fire(F, I, x, mu, W):
     """Fuzzify x into mu (all input sets) and fire the rules: W_k = max over rules -> k."""
     n_in = I[N_IN]
@@ -283,7 +285,7 @@ def _walk_small(F, I, W, iv, p0, p1, base, ya, yd, yi, act, xs, ivx):
     return area, moment
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _walk(F, I, W, cand, emit, vx, vy):
     """Exact area and first moment of A(y) = max_k min(W_k, mu_k(y)).
 
@@ -460,7 +462,7 @@ def _walk(F, I, W, cand, emit, vx, vy):
     return area, moment, nv
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _grid_aggregate(F, I, W, agg):
     """agg[g] = max_k min(W_k, mu_k(y_g)) on the grid."""
     G = I[N_GRID]
@@ -479,7 +481,7 @@ def _grid_aggregate(F, I, W, agg):
                 agg[g] = v
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _defuzz_grid(F, I, W, agg):
     """Discretised defuzzification of the sampled aggregate (scikit-fuzzy's reading).
 
@@ -552,7 +554,7 @@ def _defuzz_grid(F, I, W, agg):
     return last, 0
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def defuzz(F, I, W, cand, agg):
     """Crisp output from the output strengths W; returns (value, status)."""
     if I[METHOD] == 0:
@@ -567,7 +569,7 @@ def defuzz(F, I, W, cand, agg):
     return val, st
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def table_value(F, I, x):
     """u(x) of a tabulated one-input system (x inside the universe); (value, status).
 
@@ -616,7 +618,7 @@ def scratch_size(I):
     return I[N_IN] + max(I[N_SETS], 1) + I[N_OUT] + I[MAX_CAND] + 4 * I[N_OUT] + max(I[N_GRID], 1)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def scratch_in(buf, I):
     """:func:`scratch` as views of buf (>= scratch_size(I) floats), without reference counts.
 
@@ -721,7 +723,7 @@ def aggregate_vertices(F, I, W, vx, vy):
     return nv
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def aggregate_grid(F, I, W, agg):
     """Aggregate sampled on the compiled grid (the samples the grid methods use)."""
     _grid_aggregate(F, I, W, agg)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, NativeUnavailable
 from .batch_dynamics import BatchDynamics
 from .friction import JointFriction, sign_friction
 
@@ -129,12 +129,15 @@ class RobotDynamics:
         return self.inverse_dynamics(q, z, z, friction=False)
 
     def native_rows(self) -> Any:
-        """Return these models' generated dynamics, or why they cannot be had (a string).
+        """Return these models' generated dynamics (a :class:`~.native.NativeRows`).
 
-        A :class:`~puma_fuzzy.model.native.NativeRows`, built once per process (the
-        structure's library is generated at its first use on the machine). A build that
-        fails warns once (:func:`~puma_fuzzy.model.native.fallback`) and the run goes on in
-        the Python loop.
+        Built once per process (the structure's library is generated at its first use on
+        the machine). A build that fails warns once (:func:`~puma_fuzzy.model.native.fallback`).
+
+        Raises:
+            NativeUnavailable: they cannot be had; the message says why (the simulator then
+                reaches these models through Pinocchio's bindings).
+
         """
         if self._native is None:
             from . import native
@@ -166,6 +169,8 @@ class RobotDynamics:
                         self._native = native.fallback(str(exc))
                     except ConfigurationError as exc:
                         self._native = str(exc)
+        if isinstance(self._native, str):
+            raise NativeUnavailable(self._native)
         return self._native
 
     def __repr__(self) -> str:

@@ -26,18 +26,20 @@ from .._validation import (
     whole_number,
     whole_steps,
 )
-from ..contracts import Controller, Disturbance, Dynamics, check_rows
+from ..contracts import Disturbance, Dynamics, check_rows
+from ..control.base import Controller
 from ..errors import ConfigurationError, DivergenceError, InputError, WorkersLost
 from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
-ENGINES = ("auto", "python", "compiled")  # deprecated: one loop (sim/kernel.py) runs every run
 from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
 from .pool import can_fork, run_forked, shared_empty
 from .trajectory import Trajectory, as_trajectory, sample_trajectory
+
+ENGINES = ("auto", "python", "compiled")  # deprecated: one loop (sim/kernel.py) runs every run
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -284,7 +286,7 @@ def simulate_batch(
     Args:
         plants: B :class:`~puma_fuzzy.model.robot.Robot` objects of the same arm (e.g. from
             ``nominal.perturbed(...)``); each brings its inertias and friction.
-        controller: any :class:`~puma_fuzzy.contracts.Controller` (CTC with fixed gains or a
+        controller: any :class:`~puma_fuzzy.control.base.Controller` (CTC with fixed gains or a
             scheduler, PD + gravity, or a user's own subclass), possibly with per-row
             parameters (one row per plant).
         trajectory: reference ``trajectory(t) -> (q_d, v_d, a_d)`` shared by all plants.

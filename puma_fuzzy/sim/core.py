@@ -16,7 +16,7 @@ Integrators, step dt, N steps:
 Control: continuous (the controller runs at every integrator stage) or zero-order hold
 (every ``hold`` steps, the torque held in between). Measurement noise is drawn once per
 control update and held over the RK4 stages. Torque saturation is the controller's
-(:meth:`~puma_fuzzy.contracts.Controller.command`). A sensor
+(:meth:`~puma_fuzzy.control.base.Controller.command`). A sensor
 (:class:`~puma_fuzzy.sim.measurement.SensorState`) maps the noisy state at each control
 update to the measurement (encoder, velocity estimate, filter) and delays the saturated
 torque; the RK4 stages of continuous control quantise their state only.
@@ -256,9 +256,13 @@ def _copy_logs(
             arr[d0:d1] = buf[name][a0:a1:step]
 
 
-def _stages(loop: Loop) -> tuple[stages.LawStage, stages.DynamicsStage, stages.DynamicsStage, list[int]]:
-    """The controller's law stage (its Python ``command`` as a callback when it gives none),
-    its model's and the plants' dynamics stages, and the callback slots to release."""
+def _stages(
+    loop: Loop,
+) -> tuple[stages.LawStage, stages.DynamicsStage, stages.DynamicsStage, list[int]]:
+    """Build the stages of a run: law, controller's model, plants; and the slots to release.
+
+    The law is the controller's ``law_stage``, or its Python ``command`` as a callback stage.
+    """
     ctrl = loop.controller
     law = ctrl.law_stage(loop.n_rows)
     slots: list[int] = []
@@ -297,17 +301,22 @@ def _drive(
     """
     B, n = loop.q0.shape
     N, C, hold = loop.N, loop.chunk or chunk_steps(B), loop.hold
-    D = np.ascontiguousarray(loop.D if loop.D.ndim == 3 else loop.D[:, None, :], dtype=float)
+    D = np.require(loop.D if loop.D.ndim == 3 else loop.D[:, None, :], float, ["C", "W"])
     noise = loop.noise
     block = C // hold + 1  # control updates drawn at a time
     cfg = kernel.Settings(N, C, hold, float(loop.dt), float(loop.limit), bool(loop.rk4),
                           bool(loop.continuous), bool(D.any()), noise is not None)  # fmt: skip
-    c = np.ascontiguousarray
+
+    def c(x: Any, dtype: Any = np.float64) -> np.ndarray:
+        """Contiguous and writable: one numba signature of the kernel for every run."""
+        return np.require(x, dtype=dtype, requirements=["C", "W"])
+
     grid = kernel.Grid(c(loop.t, dtype=float), c(loop.Qd, dtype=float), c(loop.Vd, dtype=float),
                        c(loop.Ad, dtype=float), D)  # fmt: skip
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
-    law_args = kernel.LawArgs(stages._param(law.F), stages._param(law.I, np.int64), ctrl_dyn.dyn,
-                              stages._param(law.gains_F), stages._param(law.gains_I, np.int64), c(lim))  # fmt: skip
+    p = stages._param
+    law_args = kernel.LawArgs(p(law.F), p(law.I, np.int64), ctrl_dyn.dyn, p(law.gains_F),
+                              p(law.gains_I, np.int64), c(lim))  # fmt: skip
     law_fn, gains_fn = law.functions()
     q, v = loop.q0.copy(), loop.v0.copy()
     state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),

@@ -23,13 +23,24 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from .._lean import lean
 from .integrators import euler_step, inside
 from .measurement import _measure_into
 from .stages import BAD_INPUT, OK, forward_dynamics
 
-__all__ = ["Grid", "LawArgs", "Log", "Scratch", "SensorArgs", "Settings", "State", "Work", "advance", "work"]
+__all__ = [
+    "Grid",
+    "LawArgs",
+    "Log",
+    "Scratch",
+    "SensorArgs",
+    "Settings",
+    "State",
+    "Work",
+    "advance",
+    "work",
+]
 
 CHUNK_END, NOT_FINITE_OR_LIMIT, NEED_NOISE, LAW_ERROR, STAGE_RAISED = 0, 1, 2, 3, 4
 
@@ -59,8 +70,11 @@ class Grid(NamedTuple):
 
 
 class LawArgs(NamedTuple):
-    """The stages' parameters (:class:`~puma_fuzzy.sim.stages.LawStage`), the controller's
-    model (:data:`~puma_fuzzy.sim.stages.DYN`) and the torque limit (n,), inf for none."""
+    """The controller's stages' parameters, its model and its torque limit.
+
+    F, I, gains_F, gains_I of the :class:`~puma_fuzzy.sim.stages.LawStage`; dyn the
+    controller's model (:data:`~puma_fuzzy.sim.stages.DYN`); tau_limit (n,), inf for none.
+    """
 
     F: np.ndarray
     I: np.ndarray  # noqa: E741
@@ -113,13 +127,13 @@ class SensorArgs(NamedTuple):
     state: np.ndarray
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _code(s):  # pragma: no cover - compiled
-    """The kernel's return code for a failed stage's status."""
+    """Return the kernel's code for a failed stage's status."""
     return LAW_ERROR if s == BAD_INPUT else STAGE_RAISED
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _row_into(X, i, out):  # pragma: no cover - compiled
     """Row i of a (G, n) grid into every row of out (B, n)."""
     for b in range(out.shape[0]):
@@ -127,7 +141,7 @@ def _row_into(X, i, out):  # pragma: no cover - compiled
             out[b, j] = X[i, j]
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _put(dst, row, src):  # pragma: no cover - compiled
     """dst[row] = src for dst (R, B, n), src (B, n), without a view."""
     for b in range(src.shape[0]):
@@ -135,7 +149,7 @@ def _put(dst, row, src):  # pragma: no cover - compiled
             dst[row, b, j] = src[b, j]
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _copy(dst, src):  # pragma: no cover - compiled
     """dst[:] = src, (B, n), without a view."""
     for b in range(src.shape[0]):
@@ -144,8 +158,11 @@ def _copy(dst, src):  # pragma: no cover - compiled
 
 
 class Work(NamedTuple):
-    """One control evaluation's arrays (B, n) and their flat views (B n,): the reference, the
-    measurement, the errors and the torque before the limit; g (3, B, n) the gains."""
+    """One control evaluation's arrays (B, n) and their flat views (B n,).
+
+    The reference, the measurement, the errors and the torque before the limit; g (3, B, n)
+    the gains (a_cmd, Kp, Kv) and gf its flat view.
+    """
 
     qd: np.ndarray
     vd: np.ndarray
@@ -163,7 +180,7 @@ class Work(NamedTuple):
 
 
 def work(g: np.ndarray) -> Work:
-    """The arrays of one control evaluation, its gains held in g (3, B, n)."""
+    """Allocate the arrays of one control evaluation, its gains held in g (3, B, n)."""
     B, n = g.shape[1], g.shape[2]
     N = B * n
     qd, vd, ad, qm, vm, e, ed, raw = (np.empty((B, n)) for _ in range(8))
@@ -172,9 +189,12 @@ def work(g: np.ndarray) -> Work:
 
 
 class Scratch(NamedTuple):
-    """The kernel's work arrays, allocated once per run: the torque computed at an update
-    with a delay (B, n), the plant's input (B, n), the RK4 stages (6, B, n): qs, vs, as,
-    sum_v, sum_a, tau_s; the control evaluation of the steps and of the RK4 stages."""
+    """The kernel's work arrays, allocated once per run.
+
+    tc: the torque computed at an update with a delay (B, n); x: the plant's input (B, n);
+    stage: the RK4 stages (6, B, n): qs, vs, as, sum_v, sum_a, tau_s; w, w2: the control
+    evaluation of the steps and of the RK4 stages.
+    """
 
     tc: np.ndarray
     x: np.ndarray
@@ -184,13 +204,13 @@ class Scratch(NamedTuple):
 
     @classmethod
     def of(cls, g: np.ndarray) -> Scratch:
-        """The scratch of a run whose gains are held in g (3, B, n)."""
+        """Allocate the scratch of a run whose gains are held in g (3, B, n)."""
         B, n = g.shape[1], g.shape[2]
         return cls(np.empty((B, n)), np.empty((B, n)), np.empty((6, B, n)), work(g),
                    work(np.empty((3, B, n))))  # fmt: skip
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: no cover
     """Gains, law and torque limit at time t for the measurement (w.qm, w.vm): tau (B, n)."""
     qm, vm, qd, vd, e, ed, raw = w.qm, w.vm, w.qd, w.vd, w.e, w.ed, w.raw
@@ -212,9 +232,9 @@ def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: 
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compiled
-    """a = the plants' acceleration under tau (+ D[i] when disturbed); x: work (B, n)."""
+    """Write the plants' acceleration under tau (+ D[i] when disturbed) into a; x: work."""
     if disturbed:
         one = D.shape[1] == 1
         for b in range(q.shape[0]):
@@ -224,7 +244,7 @@ def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compi
     return forward_dynamics(plant, q, v, tau, x, a)
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a, tau,
                 r, w, stage, x):  # fmt: skip  # pragma: no cover - compiled
     """Stages 2-4 of classical RK4 from (q, v, a) of step k; the sums end in stage[3], [4].
@@ -280,7 +300,7 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
     """Write q + dt/6 sum_v into qn, v + dt/6 sum_a into vn; tell whether all are inside lim."""
     h6 = dt / 6
@@ -291,7 +311,7 @@ def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - comp
     return inside(qn, vn, lim)
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sensor, scratch):  # noqa: C901
     """Run steps from st = [k, row, noise cursor, euler first, any frozen, sensor first].
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .._lean import lean
 from .._validation import positive_number
 from ..errors import ConfigurationError
 from .disturbances import MeasurementNoise
@@ -258,15 +259,17 @@ def _measure(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma:
     return qm, vm
 
 
-@njit(cache=True, _nrt=False)
+@lean
 def _measure_into(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma: no cover
     """:func:`_measure` written over q, v (the noisy state in, the measurement out)."""
     _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, q, v)
 
 
-@njit(cache=True, _nrt=False)
-def _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, qm, vm):  # pragma: no cover
-    """The body of :func:`_measure`, into qm, vm (which may be q, v: elementwise)."""
+@lean
+def _measure_write(
+    q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, qm, vm
+):  # pragma: no cover
+    """Run the body of :func:`_measure` into qm, vm (which may be q, v: elementwise)."""
     for b in range(q.shape[0]):
         for j in range(q.shape[1]):
             x = q[b, j]

@@ -55,7 +55,7 @@ def simulate(
 
     Args:
         plant: the simulated :class:`~puma_fuzzy.model.robot.Robot` (its friction included).
-        controller: a :class:`~puma_fuzzy.contracts.Controller` built on its own model, with
+        controller: a :class:`~puma_fuzzy.control.base.Controller` built on its own model, with
             as many joints as the plant.
         trajectory: reference ``trajectory(t) -> (q_d, v_d, a_d)`` (rad); ``"paper"`` for
             the paper's (degrees).

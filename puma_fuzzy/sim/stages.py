@@ -2,7 +2,7 @@ r"""The stage interface of the one simulation kernel: gain schedule, control law
 
 The kernel (:mod:`~puma_fuzzy.sim.compiled_step`) knows no law, scheduler or robot. At each
 control update it calls two compiled stages that the controller hands in
-(:meth:`~puma_fuzzy.contracts.Controller.law_stage`), then the plant's forward dynamics:
+(:meth:`~puma_fuzzy.control.base.Controller.law_stage`), then the plant's forward dynamics:
 
 1. the **gain stage** ``gains(e, e', a_d, F, I, g) -> status`` writes
    :math:`g_0 = \ddot q_d + K_v \dot e + K_p e` (rad/s^2), :math:`g_1 = K_p`,
@@ -37,10 +37,12 @@ from typing import Any
 import numpy as np
 from llvmlite import ir
 from numba import njit, objmode, types
-from numba.extending import intrinsic
 from numba.core.types.function_type import WrapperAddressProtocol
 from numba.experimental.function_type import _get_wrapper_address
+from numba.extending import intrinsic
 
+from .._lean import lean
+from ..errors import NativeUnavailable
 from ..model import native
 
 __all__ = [
@@ -80,8 +82,10 @@ LAW_SIGNATURE = types.int64(types.float64, _B2, _B2, _B2, _B2, _B2, _B3, _F1, _I
 
 
 def _compile(fn: Any, signature: Any, **options: Any) -> Any:
-    """njit(signature) of fn, cached on disk where numba can locate its source (a file or a
-    notebook cell; code run by ``exec`` compiles in every process)."""
+    """Compile fn with njit(signature), cached on disk where numba can locate its source.
+
+    A file or a notebook cell; code run by ``exec`` compiles in every process.
+    """
     try:
         return njit(signature, cache=True, error_model="numpy", **options)(fn)
     except RuntimeError as exc:
@@ -119,9 +123,11 @@ class Stage(WrapperAddressProtocol):  # type: ignore[misc]
         self._signature = signature
 
     def __wrapper_address__(self) -> int:
+        """Return the address of the compiled function's C wrapper."""
         return int(_get_wrapper_address(self.fn, self._signature))
 
     def signature(self) -> Any:
+        """Return the stage's numba signature."""
         return self._signature
 
 
@@ -183,8 +189,10 @@ def _py_friction(slot: int, v: np.ndarray, tau: np.ndarray) -> int:
     return _guarded(slot, job)
 
 
-def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: Any, tau: Any) -> int:
-    """The controller's ``command`` on copies of the kernel's arrays, and its logged gains."""
+def _py_law(
+    slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: Any, tau: Any
+) -> int:
+    """Run the controller's ``command`` and write its torque and logged gains."""
 
     def job(ctrl: Any) -> None:
         command = ctrl.law()
@@ -201,16 +209,16 @@ def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: A
 
 # ---- the dynamics stage ----------------------------------------------------------------
 # The generated path allocates nothing and runs without reference counts (numba's
-# _nrt=False); a callback (object mode) is a function of its own, with them.
-# A model without generated dynamics: Pinocchio's Python bindings behind C function pointers
-# (ctypes callbacks), called like the generated functions from code without reference counts.
-_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_int64,
-                             ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)  # fmt: skip
+# _nrt=False). A model without generated dynamics: Pinocchio's Python bindings behind C
+# function pointers (ctypes callbacks), called like the generated functions.
+_I64, _PTR = ctypes.c_int64, ctypes.c_void_p
+_CALLBACK = ctypes.CFUNCTYPE(_I64, _I64, _I64, _I64, _PTR, _PTR, _PTR, _PTR)
 
 
 def _rows(addr: int, B: int, n: int) -> np.ndarray:
-    """The (B, n) float64 array at address addr (a view of the kernel's memory)."""
-    return np.frombuffer((ctypes.c_double * (B * n)).from_address(addr), dtype=np.float64).reshape(B, n)
+    """Return the (B, n) float64 array at address addr (a view of the kernel's memory)."""
+    buf = (ctypes.c_double * (B * n)).from_address(addr)
+    return np.ctypeslib.as_array(buf).reshape(B, n)
 
 
 def _inverse_cb(slot: int, B: int, n: int, q: int, v: int, a: int, out: int) -> int:
@@ -243,9 +251,9 @@ def _call(typingctx, fn, slot, B, n, p1, p2, p3, p4):  # type: ignore[no-untyped
     return sig, codegen
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def _sign_friction(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
-    """out = tau + sign (Fv v + Fc sign(v)), (B, n); Fv, Fc (1 or B, n); out may be tau."""
+    """Out = tau + sign (Fv v + Fc sign(v)), (B, n); Fv, Fc (1 or B, n); out may be tau."""
     shared = Fv.shape[0] == 1
     for b in range(v.shape[0]):
         r = 0 if shared else b
@@ -256,9 +264,9 @@ def _sign_friction(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
             out[b, j] = tau[b, j] + f if sign > 0 else tau[b, j] - f
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
-    """out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
+    """Out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
     B, n = q.shape
     if ints[3] >= 0:
@@ -268,14 +276,15 @@ def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     step = n * 8
     for b in range(B):
         off = b * step
-        native.call_rnea(ints[0], handles[0] if one else handles[b], q.ctypes.data + off,
-                         v.ctypes.data + off, a.ctypes.data + off, out.ctypes.data + off)  # fmt: skip
+        h = handles[0] if one else handles[b]
+        native.call_rnea(ints[0], h, q.ctypes.data + off, v.ctypes.data + off,
+                         a.ctypes.data + off, out.ctypes.data + off)  # fmt: skip
     return OK
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
-    """out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
+    """Out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
     ints, handles, Fv, Fc = dyn
     B, n = q.shape
     if ints[3] >= 0:
@@ -292,9 +301,9 @@ def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     return OK
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@lean(error_model="numpy")
 def add_friction(dyn, v, tau):  # pragma: no cover - compiled
-    """tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
+    """Tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
     ints, _, Fv, Fc = dyn
     if ints[3] >= 0:
         B, n = v.shape
@@ -316,8 +325,11 @@ class DynamicsStage:
 
     @classmethod
     def of(cls, model: Any) -> DynamicsStage:
-        """The stage of a :class:`~puma_fuzzy.contracts.Dynamics` (a callback if need be)."""
-        rows = model.native_rows()
+        """Return the stage of a :class:`~puma_fuzzy.contracts.Dynamics` (a callback if need be)."""
+        try:
+            rows = model.native_rows()
+        except NativeUnavailable as exc:
+            rows = str(exc)
         if not isinstance(rows, str):
             ints = np.array([rows.rnea_fn, rows.aba_fn, rows.world, -1, 0], dtype=np.int64)
             return cls((ints, rows.handles, rows.Fv, rows.Fc), None)
@@ -329,7 +341,7 @@ class DynamicsStage:
 
     @classmethod
     def unused(cls) -> DynamicsStage:
-        """A placeholder of the stage's types, for a law that reaches no model."""
+        """Return a placeholder of the stage's types, for a law that reaches no model."""
         z = np.zeros((1, 1))
         return cls((np.array([0, 0, 0, -1, 0], dtype=np.int64), np.zeros(1, np.int64), z, z), None)
 
@@ -351,7 +363,7 @@ def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
 
 @law_stage
 def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
-    """The controller registered in slot I[0]: its ``command`` and ``logged_gains`` in Python."""
+    """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python."""
     gc, tc = g.copy(), np.empty(tau.shape)
     qc, vc, qdc, vdc, adc = q.copy(), v.copy(), qd.copy(), vd.copy(), ad.copy()
     with objmode(s="int64"):
@@ -382,14 +394,14 @@ class LawStage:
     tau_limit: np.ndarray | None = None
 
     def functions(self) -> tuple[Stage, Stage]:
-        """The law and gain functions as first-class functions of their signatures."""
+        """Return the law and gain functions as first-class functions of their signatures."""
         gains = no_gains if self.gains is None else self.gains
         return Stage(self.law, LAW_SIGNATURE), Stage(gains, GAINS_SIGNATURE)
 
 
 @njit(cache=True)
 def _evaluate(law_fn, gains_fn, t, q, v, qd, vd, ad, F, I, dyn, GF, GI, g, tau):  # noqa: E741
-    """The gain stage, then the law, once (outside the kernel)."""  # pragma: no cover
+    """Run the gain stage, then the law, once (outside the kernel)."""  # pragma: no cover
     N = q.size
     s = gains_fn((qd - q).reshape(N), (vd - v).reshape(N), ad.reshape(N), GF, GI, g.reshape(3 * N))
     if s != OK:
@@ -397,8 +409,9 @@ def _evaluate(law_fn, gains_fn, t, q, v, qd, vd, ad, F, I, dyn, GF, GI, g, tau):
     return law_fn(t, q, v, qd, vd, ad, g, F, I, dyn, tau)
 
 
-def evaluate(stage: LawStage, model: Any, t: float, q: np.ndarray, v: np.ndarray,
-             qd: np.ndarray, vd: np.ndarray, ad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def evaluate(
+    stage: LawStage, model: Any, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Run a law stage once on (B, n) arrays with the controller's ``model``: (tau, Kp, Kv).
 
     tau before the limit, N m. Raises what a Python stage raised, or InputError on a stage's
@@ -422,11 +435,13 @@ def evaluate(stage: LawStage, model: Any, t: float, q: np.ndarray, v: np.ndarray
     if exc is not None:
         raise exc
     if s != OK:
-        raise InputError(f"the law stage {stage.law} reported a bad input (status {s}) at t = {t} s")
+        raise InputError(
+            f"the law stage {stage.law} reported a bad input (status {s}) at t = {t} s"
+        )
     return tau, g[1], g[2]
 
 
 def _param(x: Any, dtype: Any = np.float64) -> np.ndarray:
-    """A stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
+    """Return a stage parameter as the kernel takes it: flat, contiguous, writable."""
     out = np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype)
     return out if out.size else np.zeros(1, dtype)
