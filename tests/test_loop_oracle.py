@@ -138,7 +138,7 @@ CASES = [
     Case("rk4", "zoh", "user", "", "enc+diff+filter+delay", False, "1"),
     Case("rk4", "continuous", "ctc", "shared", "enc", False, "3w1", model="plant"),
     Case("euler", "zoh", "fuzzy", "", "", False, "3w1", disturbance="steps", gains="kv_scale"),
-    Case("rk4", "continuous", "pdg", "", "", False, "3w1", disturbance="sine"),
+    Case("rk4", "continuous", "pdg", "", "", False, "3w1", disturbance="sine", gains="rows"),
     Case("euler", "zoh", "user", "own", "", True, "3w1", model="believed"),
     Case("rk4", "zoh", "ctc", "own", "", True, "3w2", gains="rows"),
     Case("euler", "zoh", "fuzzy", "", "filter+delay", True, "3w2", model="plant"),
@@ -356,3 +356,127 @@ def test_the_oracle_tells_every_setting_apart(puma, plants, start):
         other = reference_run(kw.pop("plants", [plants[1]]), law, REFERENCE, T_RUN, DT, **kw)
         err = scaled_error(got[0], other, 0)
         assert max(err.values()) > 1e3 * TOL, (what, err)
+
+
+# ---------------------------------------------------------------------------- more laws
+def check(plant_list, ctrl, reference=REFERENCE, t_final=T_RUN, *, models=None, noise=None,
+          q0=None, v0=None, workers=1, hold=None, what=""):  # fmt: skip
+    """Run ``simulate`` (one plant, its noise's own stream) or ``simulate_batch`` (shared
+    noise, the controller's model ``models``: None for ``ctrl.robot``, else one per plant)
+    and the oracle; assert they agree. Return the simulator's plant results."""
+    rows = len(plant_list)
+    zoh = dict(control="zoh", control_dt=hold * DT) if hold else {}
+    kw = dict(q0=q0, v0=v0, noise=noise, **zoh, **QUIET)
+    if rows == 1 and models is None:
+        got = [pf.simulate(plant_list[0], ctrl, reference, t_final, DT, **kw)]
+        streams = None if noise is None else [noise_of(noise)]
+    else:
+        model = "shared" if models is None else models
+        res = pf.simulate_batch(plant_list, ctrl, reference, t_final, DT, controller_model=model,
+                                workers=workers, **kw)  # fmt: skip
+        assert res.meta["workers"] == workers
+        got = [res.plant(i) for i in range(rows)]
+        streams = None if noise is None else [noise_of(noise, i) for i in range(rows)]
+    robots = [ctrl.robot] * rows if models is None else models
+    n = plant_list[0].nv
+    ref = reference_run(
+        plant_list, bound(ctrl, robots), reference, t_final, DT, hold=hold,
+        q0=None if q0 is None else np.broadcast_to(q0, (rows, n)),
+        v0=None if v0 is None else np.broadcast_to(v0, (rows, n)), noise=streams,
+    )  # fmt: skip
+    assert_matches_oracle(got, ref, what)
+    return got
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: pf.paper_scheduler(mode="signed"),
+        lambda: pf.paper_scheduler(tabulate=False),
+        lambda: pf.paper_scheduler(n_points=101),
+        lambda: pf.paper_scheduler(G1=[50.0, 30.0, 80.0], Kp_max=[900.0, 1500.0, 1100.0]),
+        lambda: pf.zhao_scheduler(),
+        lambda: pf.zhao_scheduler(and_method="prod"),
+    ],
+    ids=["signed", "general_kernel", "discretised", "per_joint", "zhao", "zhao_prod"],
+)
+def test_every_fuzzy_scheduler_runs_its_own_command(puma, plants, start, make):
+    """The fused kernels (one-input tables, the general kernel, two inputs) in a closed loop,
+    one plant and a batch, equal the scheduler's command evaluated by the oracle."""
+    ctrl = pf.fuzzy_ctc(puma, scheduler=make(), torque_limit=LIMIT)
+    noise = pf.MeasurementNoise(*NOISE_STD, seed=3)
+    q0 = start[0]
+    (one,) = check(plants[:1], ctrl, t_final=0.25, noise=noise, q0=q0[0])
+    assert np.ptp(one.Kp[1:], axis=0).min() > 1.0  # 1/s^2: the gains are scheduled
+    check(plants, ctrl, noise=noise, q0=q0, hold=HOLD, models=plants)
+
+
+def family_params(family, rows=B, seed=2):
+    """(rows, 3) parameters drawn from the family's space; the peaks in runs of 1 and 2 rows."""
+    rng = np.random.default_rng(seed)
+    params = {}
+    for name, p in family.space.items():
+        lo, hi = (np.log(p.low), np.log(p.high)) if p.log else (p.low, p.high)
+        x = rng.uniform(lo, hi, (rows, 1))
+        x = np.exp(x) if p.log else x
+        if p.step:
+            x = p.low + np.round((x - p.low) / p.step) * p.step
+        params[name] = np.repeat(x, 3, axis=1)
+    if "peak" in params:  # a stacked scheduler of two blocks; two workers cut the second
+        params["peak"][:1], params["peak"][1:] = 0.3, 0.6
+    return params
+
+
+@pytest.mark.parametrize("family", [pf.FuzzyFamily(), pf.RampFamily()], ids=["fuzzy", "ramp"])
+def test_the_tuner_families_run_their_own_command(puma, plants, start, family):
+    """One controller of B candidates (stacked per-row schedulers), split between workers."""
+    ctrl = family.build(puma, family_params(family), torque_limit=LIMIT)
+    noise = pf.MeasurementNoise(NOISE_STD[0], 0.0, seed=5)
+    sensor_free = dict(q0=start[0], v0=start[1], noise=noise, hold=HOLD)
+    check(plants, ctrl, workers=2, **sensor_free, what=family.name)
+
+
+def test_per_row_and_stacked_schedulers_run_their_own_command(puma, plants, start):
+    from puma_fuzzy.control.stacked import StackedScheduler
+
+    G1 = np.full((2, 3), 50.0) * np.array([[0.8], [1.3]])  # 1/rad
+    per_row = pf.paper_scheduler(G1=G1)
+    stacked = StackedScheduler(
+        [per_row, pf.RampScheduler(3, Kp_max=900.0)], sizes=[2, 1]
+    )  # fmt: skip
+    for sched, rows in ((per_row, 2), (stacked, B)):
+        ctrl = pf.fuzzy_ctc(puma, scheduler=sched)
+        check(plants[:rows], ctrl, q0=start[0][:rows], v0=start[1][:rows], workers=2)
+
+
+def test_a_limit_on_some_joints_only(puma, plants, start):
+    """torque_limit with inf on one joint: that joint is free, the others clipped."""
+    ctrl = pf.classical_ctc(puma, torque_limit=[30.0, np.inf, 10.0])  # N m
+    got = check(plants, ctrl, q0=start[0], workers=2)
+    tau = np.abs(np.stack([r.tau for r in got]))
+    assert tau[..., 1].max() > 100.0 and (tau[..., [0, 2]] <= [30.0, 10.0]).all()
+    assert (tau[..., 0] == 30.0).any() and (tau[..., 2] == 10.0).any()
+
+
+def test_an_ideal_sensor_is_no_sensor_and_its_noise_is_noise(puma, plants, start):
+    """Sensor(noise=N) runs as noise=N (the seed's own stream for one plant)."""
+    noise = pf.MeasurementNoise(*NOISE_STD, seed=13)
+    ctrl = pf.fuzzy_ctc(puma)
+    got = pf.simulate(plants[0], ctrl, REFERENCE, T_RUN, DT, q0=start[0][0],
+                      sensor=pf.Sensor(noise=noise), **QUIET)  # fmt: skip
+    ref = reference_run(plants[:1], bound(ctrl, [puma]), REFERENCE, T_RUN, DT,
+                        q0=start[0][:1], noise=[noise_of(noise)], sensor=pf.Sensor())  # fmt: skip
+    assert_matches_oracle([got], ref)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_other_arms(name, ur5, panda):
+    """Six and nine joints (Panda's prismatic fingers): one plant and three perturbed ones."""
+    robot = {"ur5": ur5, "panda": panda}[name]
+    nb = robot.model.njoints - 1
+    qf = np.where(np.isfinite(robot.q_max), 0.5 * (robot.q_min + robot.q_max), 0.3)
+    ref = pf.QuinticTrajectory(qf - 0.01, qf + 0.01, 0.1)
+    plants = [robot.perturbed(mass_scale=np.linspace(0.8, 1.2, nb) ** k) for k in (1, -1, 2)]
+    check(plants[:1], pf.classical_ctc(robot), ref, 0.1, q0=qf - 0.015, what=name)
+    ctrl = pf.pd_gravity(robot, friction_compensation=True)
+    check(plants, ctrl, ref, 0.1, q0=qf - 0.015, models=plants, workers=2, what=name)
