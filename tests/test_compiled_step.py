@@ -1,22 +1,11 @@
-"""The compiled step against the Python loop: the same run, plant by plant, with both engines.
+"""The compiled step: divergence, logging, a stopped run, where it applies, overrides, metrics.
 
-``engine="python"`` runs the core's Python loop (controllers' ``torque``, ``pin.rnea`` /
-``pin.aba`` through the bindings or stacked models, numpy friction); ``engine="compiled"``
-runs the loop body as one numba kernel per chunk calling Pinocchio's C++ API. The grid
-crosses control mode x controller x noise x torque limit x B (one plant through
-``simulate``; five distinct plants through ``simulate_batch`` with the shared and the
-per-plant controller model) x workers, on short runs (N = 257 steps: one chunk). Longer runs
-(N = 2357: chunks of 1000 steps and a partial one) check the chunk boundaries: control
-updates and noise draws straddling them, the log's slices, the stop flag.
-
-Tolerances: 1e-12 of each signal's scale (1 + max |x|), for one plant and for batches. The
-compiled step's RNEA and ABA are Pinocchio's algorithms generated as straight-line C
-(model/native.py), whose operations are reordered: measured here the runs differ by up to a
-few 1e-16 of the scale (they were bitwise with Pinocchio's compiled templates).
-
-Also: disturbances shared and per plant, per-row gains, divergence (raise and flag), logging
-variants, a stopped run, where the compiled step applies (``meta["engine"]``) and why not,
-a user's override running, and the streaming metrics against numpy on known signals.
+What the loop computes is checked against a reference loop in tests/test_loop_oracle.py
+(it replaced the engine-to-engine comparisons that were here). What stays: divergence
+(raise and flag, one worker and two, across a chunk boundary), the logging variants against
+the full log, a stopped run against the full run's beginning, where the compiled step
+applies (``meta["engine"]``) and why not, a user's override running, and the streaming
+metrics against numpy on known signals.
 """
 
 from __future__ import annotations
@@ -126,333 +115,30 @@ def assert_metrics_equal(got, ref, tol=TOL):
             np.testing.assert_allclose(a, b, rtol=tol, atol=tol, err_msg=name)
 
 
-def assert_saturation(tau, limit, robot):
-    """'tight': the limit binds somewhere and is never exceeded; 'urdf': never exceeded."""
-    tau = np.abs(np.asarray(tau))
-    if limit == "tight":
-        lim = np.asarray(TIGHT)
-        assert (tau <= lim).all()
-        assert np.isclose(tau, lim, rtol=0, atol=0).any()  # sat: exactly on the limit
-    elif limit == "urdf":
-        assert (tau <= np.asarray(robot.tau_max)).all()
+# ---------------------------------------------------------------------------- divergence
+UNSTABLE_KP = 1e7  # 1/s^2: omega dt = 3.2 > 2, semi-implicit Euler blows up
 
 
-# ---------------------------------------------------------------------------- one plant
-@pytest.mark.parametrize("integrator", ["euler", "rk4"])
-@pytest.mark.parametrize("limit", list(LIMITS))
-@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noise"])
-@pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("control", ["continuous", "zoh"])
-def test_one_plant_matches_the_python_loop(
-    puma, plants, q0, control, kind, noisy, limit, integrator
-):
-    runs = {}
-    for engine in ("python", "compiled"):
-        runs[engine] = pf.simulate(
-            plants[0],
-            make_controller(kind, puma, limit),
-            "paper",
-            T_FINAL,
-            DT,
-            q0=q0[0],
-            noise=pf.MeasurementNoise(*NOISE_STD, seed=41) if noisy else None,
-            engine=engine,
-            integrator=integrator,
-            **zoh_kw(control),
-            **QUIET,
-        )
-    py, co = runs["python"], runs["compiled"]
-    assert py.meta["engine"] == "python (engine='python')"
-    assert co.meta["engine"] == "compiled" and co.meta["method"] == "native"
-    assert co.n_samples == round(T_FINAL / DT) + 1
-    assert_runs_equal(co, py, tol=TOL, what=f"{control} {kind} {integrator}")
-    a, b = compute_metrics(co), compute_metrics(py)
-    for name in METRIC_NAMES:
-        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=TOL, atol=TOL,
-                                   err_msg=name)  # fmt: skip
-    assert_saturation(co.tau, limit, puma)
-    if control == "zoh":  # held: the torque changes only at control updates
-        steps = np.flatnonzero(np.abs(np.diff(co.tau, axis=0)).max(axis=1) > 0) + 1
-        assert steps.size > 0 and (steps % HOLD == 0).all()
-
-
-# ---------------------------------------------------------------------------- batches
-_PYTHON: dict = {}
-
-
-def python_batch(puma, plants, q0, control, kind, noisy, limit, controller_model):
-    """The Python loop's batch (cached: the reference of workers 1 and 2)."""
-    key = (control, kind, noisy, limit, controller_model)
-    if key not in _PYTHON:
-        _PYTHON[key] = batch(
-            puma, plants, q0, control, kind, noisy, limit, controller_model, "python", 1
-        )
-    return _PYTHON[key]
-
-
-def batch(puma, plants, q0, control, kind, noisy, limit, controller_model, engine, workers, **kw):
-    return pf.simulate_batch(
-        plants,
-        make_controller(kind, puma, limit),
-        "paper",
-        T_FINAL,
-        DT,
-        q0=q0,
-        noise=pf.MeasurementNoise(*NOISE_STD, seed=43) if noisy else None,
-        controller_model=controller_model,
-        engine=engine,
-        workers=workers,
-        **zoh_kw(control),
-        **kw,
-        **QUIET,
-    )
-
-
-def check_batch(puma, plants, q0, control, kind, noisy, limit, controller_model, workers):
-    ref = python_batch(puma, plants, q0, control, kind, noisy, limit, controller_model)
-    got = batch(
-        puma, plants, q0, control, kind, noisy, limit, controller_model, "compiled", workers
-    )
-    assert got.meta["engine"] == "compiled" and got.meta["workers"] == workers
-    assert ref.meta["engine"] == "python (engine='python')"
-    assert got.n_steps == ref.n_steps == round(T_FINAL / DT) and not got.interrupted
-    assert_runs_equal(got, ref, tol=TOL, what=f"{control} {kind} {controller_model}")
-    assert_metrics_equal(got, ref, tol=TOL)
-    assert_saturation(got.tau, limit, puma)
-
-
-@pytest.mark.parametrize("limit", list(LIMITS))
-@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noise"])
-@pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("control", ["continuous", "zoh"])
-def test_batch_equals_the_python_loop(puma, plants, q0, control, kind, noisy, limit):
-    """Five plants, the shared controller model, one worker: the whole grid (fast tier)."""
-    check_batch(puma, plants, q0, control, kind, noisy, limit, "shared", 1)
-
-
-@pytest.mark.parametrize(
-    ("control", "kind", "noisy", "limit", "controller_model", "workers"),
-    [
-        ("continuous", "fuzzy", True, "tight", "plant", 1),
-        ("zoh", "ctc", True, "urdf", "plant", 2),
-        ("continuous", "pdg_fc", False, "tight", "shared", 2),
-        ("zoh", "ctc_nofc", True, "none", "plant", 2),
-        ("continuous", "pdg", True, "none", "plant", 1),
-        ("zoh", "fuzzy", False, "tight", "shared", 2),
-    ],
-)
-def test_batch_per_plant_models_and_workers(
-    puma, plants, q0, control, kind, noisy, limit, controller_model, workers
-):
-    """A covering subset of the per-plant controller model and two workers (fast tier)."""
-    check_batch(puma, plants, q0, control, kind, noisy, limit, controller_model, workers)
-
-
-@pytest.mark.parametrize(
-    ("control", "kind", "noisy", "workers"),
-    [
-        ("continuous", "fuzzy", True, 1),
-        ("continuous", "pdg_fc", False, 2),
-        ("zoh", "ctc", True, 2),
-        ("zoh", "fuzzy", False, 1),
-    ],
-)
-def test_batch_rk4_equals_the_python_loop(puma, plants, q0, control, kind, noisy, workers):
-    """RK4 in the compiled step: the stages evaluate the law (continuous) or hold the torque."""
-    runs = {
-        engine: pf.simulate_batch(
-            plants,
-            make_controller(kind, puma, "tight"),
-            "paper",
-            T_FINAL,
-            DT,
-            q0=q0,
-            noise=pf.MeasurementNoise(*NOISE_STD, seed=47) if noisy else None,
-            integrator="rk4",
-            controller_model="plant",
-            engine=engine,
-            workers=workers if engine == "compiled" else 1,
-            **zoh_kw(control),
-            **QUIET,
-        )
-        for engine in ("python", "compiled")
-    }
-    got, ref = runs["compiled"], runs["python"]
-    assert got.meta["engine"] == "compiled" and ref.meta["engine"].startswith("python")
-    assert_runs_equal(got, ref, tol=TOL, what=f"rk4 {control} {kind}")
-    assert_metrics_equal(got, ref, tol=TOL)
-    assert_saturation(got.tau, "tight", puma)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("workers", [1, 2])
-@pytest.mark.parametrize("controller_model", ["shared", "plant"])
-@pytest.mark.parametrize("limit", list(LIMITS))
-@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "noise"])
-@pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("control", ["continuous", "zoh"])
-def test_batch_full_grid(puma, plants, q0, control, kind, noisy, limit, controller_model, workers):
-    check_batch(puma, plants, q0, control, kind, noisy, limit, controller_model, workers)
-
-
-@pytest.mark.parametrize("hold", [1, 7])
-def test_chunk_boundaries(puma, plants, q0, hold):
+def test_a_plant_that_diverges_in_the_second_chunk_is_frozen_from_there(puma, plants, q0):
     """N = 2357 steps: three chunks; hold = 7 does not divide 1000, so control updates and
-    noise draws straddle the chunk boundaries; plant 2 diverges inside the second chunk."""
+    noise draws straddle the chunk boundaries; plant 2 diverges inside the second chunk, the
+    others run to the end (the loop itself: tests/test_loop_oracle.py)."""
     assert chunk_steps(1) == chunk_steps(B) == 1000 < round(T_LONG / DT)
     push = [pf.StepDisturbance([0.0, 0.0, 0.0]) for _ in range(B)]
     push[2] = pf.StepDisturbance([0.0, 5e3, 0.0], t_start=1.5)  # N m: far beyond the limits
-    for B_ in (1, B):
-        runs = [
-            pf.simulate_batch(
-                plants[:B_],
-                pf.fuzzy_ctc(puma, torque_limit=TIGHT),
-                "paper",
-                T_LONG,
-                DT,
-                q0=q0[:B_],
-                noise=pf.MeasurementNoise(*NOISE_STD, seed=47),
-                disturbance=push[:B_],
-                controller_model="plant",
-                divergence_limit=50.0,  # rad, rad/s
-                on_divergence="flag",
-                engine=engine,
-                **zoh_kw("zoh", hold),
-                **QUIET,
-            )
-            for engine in ("python", "compiled")
-        ]
-        py, co = runs
-        assert co.meta["engine"] == "compiled"
-        assert co.n_steps == round(T_LONG / DT)
-        assert_runs_equal(co, py, tol=TOL, what=f"B={B_}")
-        np.testing.assert_array_equal(co.diverged, py.diverged)
-        np.testing.assert_array_equal(co.divergence_time, py.divergence_time)
-        assert_metrics_equal(co, py, tol=TOL)
-        if B_ == B:
-            assert co.diverged.tolist() == [False, False, True, False, False]
-            assert 1.5 < co.divergence_time[2] < 2.0
-
-
-@pytest.mark.parametrize("name", ["ur5", "panda"])
-def test_other_arms(name, ur5, panda):
-    """Six and nine joints (Panda's prismatic fingers): one plant and three perturbed ones."""
-    robot = {"ur5": ur5, "panda": panda}[name]
-    n = robot.nv
-    nb = robot.model.njoints - 1
-    qf = np.where(np.isfinite(robot.q_max), 0.5 * (robot.q_min + robot.q_max), 0.3)
-    ref = pf.QuinticTrajectory(qf - 0.01, qf + 0.01, 0.1)
-    plants = [robot.perturbed(mass_scale=np.linspace(0.8, 1.2, nb) ** k) for k in (1, -1, 2)]
-    for ctrl in (pf.classical_ctc(robot), pf.pd_gravity(robot, friction_compensation=True)):
-        runs = [
-            pf.simulate(plants[0], ctrl, ref, 0.1, DT, q0=qf - 0.015, engine=e, **QUIET)
-            for e in ("python", "compiled")
-        ]
-        assert runs[1].meta["engine"] == "compiled"
-        assert_runs_equal(runs[1], runs[0], tol=TOL, what=name)
-        many = [
-            pf.simulate_batch(
-                plants,
-                ctrl,
-                ref,
-                0.1,
-                DT,
-                q0=qf - 0.015,
-                controller_model="plant",
-                engine=e,
-                **QUIET,
-            )
-            for e in ("python", "compiled")
-        ]
-        assert_runs_equal(many[1], many[0], tol=TOL, what=name)
-        assert many[1].q.shape == (101, 3, n)
-
-
-@pytest.mark.parametrize(
-    "make",
-    [
-        lambda: pf.paper_scheduler(mode="signed"),
-        lambda: pf.paper_scheduler(tabulate=False),
-        lambda: pf.paper_scheduler(n_points=101),
-        lambda: pf.paper_scheduler(G1=[50.0, 30.0, 80.0], Kp_max=[900.0, 1500.0, 1100.0]),
-        lambda: pf.zhao_scheduler(),
-        lambda: pf.zhao_scheduler(and_method="prod"),
-    ],
-    ids=["signed", "general_kernel", "discretised", "per_joint", "zhao", "zhao_prod"],
-)
-def test_scheduler_variants(puma, plants, q0, make):
-    """Every fuzzy scheduler's fused kernel: one-input tables, the general kernel, two inputs."""
-    ctrl = pf.fuzzy_ctc(puma, scheduler=make(), torque_limit=TIGHT)
-    kw = dict(noise=pf.MeasurementNoise(*NOISE_STD, seed=3), **QUIET)
-    one = [
-        pf.simulate(plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], engine=e, **kw)
-        for e in ("python", "compiled")
-    ]
-    assert one[1].meta["engine"] == "compiled"
-    assert_runs_equal(one[1], one[0], tol=TOL)
-    assert np.ptp(one[1].Kp[1:], axis=0).min() > 1.0  # 1/s^2: the gains are scheduled
-    many = [
-        pf.simulate_batch(plants, ctrl, "paper", T_FINAL, DT, q0=q0, engine=e, **kw)
-        for e in ("python", "compiled")
-    ]
-    assert_runs_equal(many[1], many[0], tol=TOL)
-    assert_metrics_equal(many[1], many[0], tol=TOL)
-
-
-def test_controller_models_given_one_per_plant(puma, plants, q0):
-    """controller_model = a sequence of B Robots (neither the nominal nor the plants)."""
-    believed = [p.perturbed(mass_scale=1.1, friction_scale=0.8) for p in plants]
-    for kind in ("fuzzy", "pdg_fc"):
-        runs = [
-            pf.simulate_batch(
-                plants,
-                make_controller(kind, puma, "tight"),
-                "paper",
-                T_FINAL,
-                DT,
-                q0=q0,
-                controller_model=believed,
-                workers=2,
-                engine=e,
-                **QUIET,
-            )  # fmt: skip
-            for e in ("python", "compiled")
-        ]
-        assert runs[1].meta["engine"] == "compiled"
-        assert_runs_equal(runs[1], runs[0], tol=TOL, what=kind)
-        shared = pf.simulate_batch(
-            plants, make_controller(kind, puma, "tight"), "paper", T_FINAL, DT, q0=q0, **QUIET
-        )
-        assert np.abs(shared.tau - runs[1].tau).max() > 1e-3  # the models matter
-
-
-def test_a_limit_on_some_joints_only(puma, plants, q0):
-    """torque_limit with inf on one joint: that joint is free, the others clipped."""
-    lim = [30.0, np.inf, 10.0]  # N m
-    ctrl = pf.classical_ctc(puma, torque_limit=lim)
-    runs = [
-        pf.simulate_batch(plants, ctrl, "paper", T_FINAL, DT, q0=q0, engine=e, **QUIET)
-        for e in ("python", "compiled")
-    ]
-    assert_runs_equal(runs[1], runs[0], tol=TOL)
-    tau = np.abs(runs[1].tau)
-    assert tau[..., 1].max() > 100.0 and (tau[..., [0, 2]] <= [30.0, 10.0]).all()
-    assert (tau[..., 0] == 30.0).any() and (tau[..., 2] == 10.0).any()
-
-
-def test_an_ideal_sensor_or_a_noisy_one_is_the_compiled_run_with_noise(puma, plants, q0):
-    """Sensor() is no sensor, and Sensor(noise=N) is noise=N: both keep the compiled step."""
-    ctrl = pf.fuzzy_ctc(puma)
-    noise = pf.MeasurementNoise(*NOISE_STD, seed=13)
-    ref = pf.simulate(plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], noise=noise, **QUIET)
-    noisy = pf.Sensor(noise=noise)
-    got = pf.simulate(plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], sensor=noisy, **QUIET)
-    assert got.meta["engine"] == "compiled" and ref.meta["engine"] == "compiled"
-    assert_runs_equal(got, ref, tol=TOL)
-    clean = pf.simulate(
-        plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], sensor=pf.Sensor(), **QUIET
-    )
-    assert clean.meta["engine"] == "compiled"
+    res = pf.simulate_batch(
+        plants, pf.fuzzy_ctc(puma, torque_limit=TIGHT), "paper", T_LONG, DT, q0=q0,
+        noise=pf.MeasurementNoise(*NOISE_STD, seed=47), disturbance=push,
+        controller_model="plant", divergence_limit=50.0, on_divergence="flag",
+        **zoh_kw("zoh", 7), **QUIET,
+    )  # fmt: skip
+    assert res.n_steps == round(T_LONG / DT)
+    assert res.diverged.tolist() == [False, False, True, False, False]
+    assert 1.5 < res.divergence_time[2] < 2.0
+    after = res.t >= res.divergence_time[2]
+    np.testing.assert_array_equal(res.v[after, 2], 0.0)
+    assert np.isnan(res.metrics["rms_error"][2]).all()
+    assert np.isfinite(res.metrics["rms_error"][[0, 1, 3, 4]]).all()
 
 
 def test_an_unknown_engine_is_refused(puma):
@@ -463,151 +149,62 @@ def test_an_unknown_engine_is_refused(puma):
         pf.simulate(puma, pf.classical_ctc(puma), "paper", 0.01, DT, engine="numba", **QUIET)
 
 
-# ---------------------------------------------------------------------------- disturbances
-def test_disturbance_shared_and_per_plant(puma, plants, q0):
-    shared = pf.SinusoidDisturbance([8.0, 15.0, 4.0], frequency=7.0)  # N m, Hz
-    per_plant = [pf.StepDisturbance([5.0 * i, -10.0, 2.0 + i], t_start=0.05 * i) for i in range(B)]
-    ctrl = pf.fuzzy_ctc(puma, torque_limit=TIGHT)
-    free = pf.simulate(plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], **QUIET)
-    one = [
+def test_divergence_raises_the_same_error_with_one_worker_as_with_two(puma, plants):
+    with pytest.raises(DivergenceError, match="simulation diverged at t=") as info:
         pf.simulate(
-            plants[0], ctrl, "paper", T_FINAL, DT, q0=q0[0], disturbance=shared, engine=e, **QUIET
+            plants[1], pf.classical_ctc(puma, Kp=UNSTABLE_KP), "paper", T_FINAL, DT, **QUIET
         )
-        for e in ("python", "compiled")
-    ]
-    assert_runs_equal(one[1], one[0], tol=TOL, what="B=1")
-    assert np.abs(one[1].q - free.q).max() > 1e-5  # the disturbance acts
-    for dist in (shared, per_plant):
-        for workers in (1, 2):
-            runs = [
-                pf.simulate_batch(
-                    plants,
-                    ctrl,
-                    "paper",
-                    T_FINAL,
-                    DT,
-                    q0=q0,
-                    disturbance=dist,
-                    workers=workers,
-                    engine=e,
-                    **QUIET,
-                )  # fmt: skip
-                for e in ("python", "compiled")
-            ]
-            assert runs[1].meta["engine"] == "compiled"
-            assert_runs_equal(runs[1], runs[0], tol=TOL, what=f"workers={workers}")
-            assert_metrics_equal(runs[1], runs[0], tol=TOL)
-    # per plant: plant i has its own step (plant 0 none on joint 0), logged as given
-    got = runs[1]
-    assert got.tau_ext.shape == (got.t.size, B, 3)
-    np.testing.assert_array_equal(got.tau_ext[-1, :, 0], [5.0 * i for i in range(B)])
-
-
-# ---------------------------------------------------------------------------- per-row gains
-@pytest.mark.parametrize("kind", ["ctc", "pdg"])
-def test_per_row_fixed_gains(puma, plants, q0, kind):
-    rng = np.random.default_rng(3)
-    scale = 1.0 if kind == "ctc" else 5.0  # PD gains in N m/rad
-    Kp = rng.uniform(150.0, 600.0, (B, 3)) * scale
-    Kv = rng.uniform(20.0, 50.0, (B, 3)) * scale
-    ctrl = make_controller(kind, puma, "tight")
-    for gains in (dict(Kp=Kp, Kv=Kv), dict(Kp=Kp[:, 0])):  # (B, n) both; (B,) Kp only
-        for workers in (1, 2):
-            runs = [
-                pf.simulate_batch(
-                    plants,
-                    ctrl,
-                    "paper",
-                    T_FINAL,
-                    DT,
-                    q0=q0,
-                    workers=workers,
-                    engine=e,
-                    controller_model="plant",
-                    **gains,
-                    **QUIET,
-                )  # fmt: skip
-                for e in ("python", "compiled")
-            ]
-            assert runs[1].meta["engine"] == "compiled"
-            assert_runs_equal(runs[1], runs[0], tol=TOL, what=f"{gains.keys()} w={workers}")
-            assert_metrics_equal(runs[1], runs[0], tol=TOL)
-            expected = np.broadcast_to(np.asarray(gains["Kp"]).reshape(B, -1), (B, 3))
-            np.testing.assert_array_equal(runs[1].Kp[7], expected)  # the rows' own gains
-    # and plant i of the batch is a single run with its own gains
-    single = pf.simulate(
-        plants[3], make_controller(kind, plants[3], "tight").with_rows(Kp=Kp[3:4], Kv=Kv[3:4]),
-        "paper", T_FINAL, DT, q0=q0[3], engine="compiled", **QUIET,
-    )  # fmt: skip
-    batch_run = pf.simulate_batch(
-        plants, ctrl, "paper", T_FINAL, DT, q0=q0, Kp=Kp, Kv=Kv, controller_model="plant",
-        engine="compiled", **QUIET,
-    )  # fmt: skip
-    assert_runs_equal(batch_run.plant(3), single, tol=TOL)
-
-
-# ---------------------------------------------------------------------------- divergence
-UNSTABLE_KP = 1e7  # 1/s^2: omega dt = 3.2 > 2, semi-implicit Euler blows up
-
-
-def test_divergence_raises_the_same_error_with_both_engines(puma, plants):
-    errors = {}
-    for engine in ("python", "compiled"):
-        with pytest.raises(DivergenceError, match="simulation diverged at t=") as info:
-            pf.simulate(
-                plants[1], pf.classical_ctc(puma, Kp=UNSTABLE_KP), "paper", T_FINAL, DT,
-                engine=engine, **QUIET,
-            )  # fmt: skip
-        errors[engine] = info.value
-    py, co = errors["python"], errors["compiled"]
-    assert _rounded(str(co)) == _rounded(str(py))  # the values it names, to 10 digits
-    assert co.time == py.time and co.joint == py.joint
-    assert 0 < co.result.n_samples < round(T_FINAL / DT)
-    assert co.result.t[-1] < co.time  # the result stops before the bad step
-    assert np.isfinite(co.result.q).all()
-    assert_runs_equal(co.result, py.result, tol=TOL)
+    err = info.value
+    assert 0 < err.result.n_samples < round(T_FINAL / DT)
+    assert err.result.t[-1] < err.time  # the result stops before the bad step
+    assert np.isfinite(err.result.q).all()
     # a batch: the first plant to go names itself, with two workers as with one
     Kp = np.full(B, 300.0)
     Kp[3] = UNSTABLE_KP
     msgs = set()
-    for engine in ("python", "compiled"):
-        for workers in (1, 2):
-            with pytest.raises(DivergenceError, match="plant 3 diverged") as info:
-                pf.simulate_batch(
-                    plants, pf.classical_ctc(puma), "paper", T_FINAL, DT, Kp=Kp,
-                    workers=workers, engine=engine, **QUIET,
-                )  # fmt: skip
-            err = info.value
-            msgs.add((_rounded(str(err)), err.time, err.joint, err.result.n_steps))
+    for workers in (1, 2):
+        with pytest.raises(DivergenceError, match="plant 3 diverged") as info:
+            pf.simulate_batch(
+                plants, pf.classical_ctc(puma), "paper", T_FINAL, DT, Kp=Kp, workers=workers,
+                **QUIET,
+            )  # fmt: skip
+        err = info.value
+        msgs.add((_rounded(str(err)), err.time, err.joint, err.result.n_steps))
     assert len(msgs) == 1, msgs
     # inside the first chunk: the other worker cannot stop earlier (it looks at chunk ends),
     # so the partial length does not depend on timing
     assert next(iter(msgs))[1] < 0.1
 
 
-def test_divergence_flag_freezes_the_same_plants(puma, plants, q0):
+def test_divergence_flag_freezes_the_same_plants_with_one_worker_as_with_two(puma, plants, q0):
     Kp = np.full(B, 300.0)
     Kp[[1, 4]] = [UNSTABLE_KP, 3 * UNSTABLE_KP]
-    runs = {}
-    for engine in ("python", "compiled"):
-        for workers in (1, 2):
-            runs[engine, workers] = pf.simulate_batch(
-                plants, pf.classical_ctc(puma), "paper", T_FINAL, DT,
-                q0=q0, Kp=Kp, on_divergence="flag", workers=workers, engine=engine, **QUIET,
-            )  # fmt: skip
-    ref = runs["python", 1]
+    runs = {
+        workers: pf.simulate_batch(
+            plants,
+            pf.classical_ctc(puma),
+            "paper",
+            T_FINAL,
+            DT,
+            q0=q0,
+            Kp=Kp,
+            on_divergence="flag",
+            workers=workers,
+            **QUIET,
+        )  # fmt: skip
+        for workers in (1, 2)
+    }
+    got, ref = runs[2], runs[1]
     assert ref.diverged.tolist() == [False, True, False, False, True]
-    for key, got in runs.items():
-        np.testing.assert_array_equal(got.diverged, ref.diverged, err_msg=str(key))
-        np.testing.assert_array_equal(got.divergence_time, ref.divergence_time, err_msg=str(key))
-        assert_runs_equal(got, ref, tol=TOL, what=str(key))
-        for name in METRIC_NAMES:  # NaN for the diverged plants, equal for the others
-            assert np.isnan(got.metrics[name][[1, 4]]).all()
-            np.testing.assert_allclose(
-                got.metrics[name][[0, 2, 3]], ref.metrics[name][[0, 2, 3]], rtol=TOL
-            )
+    np.testing.assert_array_equal(got.diverged, ref.diverged)
+    np.testing.assert_array_equal(got.divergence_time, ref.divergence_time)
+    assert_runs_equal(got, ref, tol=TOL)
+    for name in METRIC_NAMES:  # NaN for the diverged plants, equal for the others
+        assert np.isnan(got.metrics[name][[1, 4]]).all()
+        np.testing.assert_allclose(
+            got.metrics[name][[0, 2, 3]], ref.metrics[name][[0, 2, 3]], rtol=TOL
+        )
     # frozen at the last good position, at rest, from the divergence on
-    got = runs["compiled", 1]
     for b in (1, 4):
         after = got.t >= got.divergence_time[b]
         assert after.sum() > 10
@@ -621,6 +218,19 @@ def test_divergence_flag_freezes_the_same_plants(puma, plants, q0):
 
 
 # ---------------------------------------------------------------------------- logging
+def long_kw(q0):
+    """The long run of the logging and stop tests: ZOH, noise, three chunks."""
+    noise = pf.MeasurementNoise(*NOISE_STD, seed=5)
+    return dict(q0=q0, noise=noise, workers=1, transient=0.5, **zoh_kw("zoh", 2), **QUIET)
+
+
+@pytest.fixture(scope="module")
+def full(puma, plants, q0):
+    """The long run with every signal logged (the reference of the logging and stop tests)."""
+    ctrl = pf.fuzzy_ctc(puma, torque_limit=TIGHT)
+    return pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, **long_kw(q0))
+
+
 @pytest.mark.parametrize(
     "log",
     [
@@ -632,23 +242,15 @@ def test_divergence_flag_freezes_the_same_plants(puma, plants, q0):
     ],
     ids=["every3", "every7_subset", "metrics_only", "float32", "every4_kp_float32"],
 )
-def test_logging_variants(puma, plants, q0, log):
+def test_logging_variants(puma, plants, q0, full, log):
     ctrl = pf.fuzzy_ctc(puma, torque_limit=TIGHT)
-    kw = dict(q0=q0, noise=pf.MeasurementNoise(*NOISE_STD, seed=5), **zoh_kw("zoh", 2), **QUIET)
-    full = pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, engine="compiled", **kw)
-    runs = [
-        pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, engine=e, **log, **kw)
-        for e in ("python", "compiled")
-    ]
-    py, co = runs
+    co = pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, **log, **long_kw(q0))
     every = log.get("log_every", 1)
     dtype = np.dtype(log.get("log_dtype", np.float64))
     signals = log.get("signals", SIGNALS) if every else ()
     assert tuple(co.signals) == tuple(signals)
-    assert_runs_equal(co, py, tol=TOL)
     # metrics are full rate whatever is logged: those of the full log
     assert_metrics_equal(co, full, tol=TOL)
-    assert_metrics_equal(py, full, tol=TOL)
     if every:
         np.testing.assert_array_equal(co.t, full.t[::every])
         for s in signals:
@@ -682,26 +284,18 @@ def _stopping(monkeypatch, after, how):
 
 
 @pytest.mark.parametrize("how", ["flag", "ctrl_c"])
-def test_a_stopped_run_keeps_the_same_steps_with_both_engines(puma, plants, q0, monkeypatch, how):
+def test_a_stopped_run_keeps_the_steps_it_computed(puma, plants, q0, full, monkeypatch, how):
     ctrl = pf.fuzzy_ctc(puma, torque_limit=TIGHT)
-    noise = pf.MeasurementNoise(*NOISE_STD, seed=9)
-    kw = dict(q0=q0, noise=noise, workers=1, transient=0.5, **QUIET)  # 0.5 s: inside the part
-    full = pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, engine="compiled", **kw)
+    kw = long_kw(q0)  # transient 0.5 s: inside the part
     C = chunk_steps(B)
     _stopping(monkeypatch, 1, how)  # at the end of the first chunk
-    parts = {}
-    for engine in ("python", "compiled"):
-        with pytest.warns(RuntimeWarning, match=rf"interrupted at t={C * DT:g} s"):
-            parts[engine] = pf.simulate_batch(
-                plants, ctrl, "paper", T_LONG, DT, engine=engine, on_interrupt="return", **kw
-            )
-        with pytest.raises(BatchInterrupted) as info:
-            pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, engine=engine, **kw)
-        assert_runs_equal(info.value.result, parts[engine], tol=TOL)
-    py, co = parts["python"], parts["compiled"]
+    with pytest.warns(RuntimeWarning, match=rf"interrupted at t={C * DT:g} s"):
+        co = pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, on_interrupt="return", **kw)
+    with pytest.raises(BatchInterrupted) as info:
+        pf.simulate_batch(plants, ctrl, "paper", T_LONG, DT, **kw)
+    assert_runs_equal(info.value.result, co, tol=0.0)
+    assert_metrics_equal(info.value.result, co, tol=0.0)
     assert co.interrupted and co.n_steps == C and co.t.size == C + 1  # the chunk boundary
-    assert_runs_equal(co, py, tol=TOL)
-    assert_metrics_equal(co, py, tol=TOL)
     for s in SIGNALS:  # what was computed is the full run's beginning
         np.testing.assert_array_equal(co.signals[s], full.signals[s][: C + 1])
     # metrics of the steps computed: those of the partial log
@@ -797,16 +391,6 @@ def test_auto_is_compiled_for_every_built_in_law(puma, plants):
         ]
         == "python (engine='python')"
     )
-
-
-def test_a_user_scheduler_in_python_equals_fixed_gains_compiled(puma, plants, q0):
-    """Two code paths, one law: a GainScheduler subclass (Python loop) and fixed gains."""
-    user = ComputedTorqueController(puma, scheduler=ConstantGains(300.0, 35.0), torque_limit=TIGHT)
-    fixed = pf.classical_ctc(puma, Kp=300.0, Kv=35.0, torque_limit=TIGHT)
-    a = pf.simulate_batch(plants, user, "paper", T_FINAL, DT, q0=q0, **QUIET)
-    b = pf.simulate_batch(plants, fixed, "paper", T_FINAL, DT, q0=q0, **QUIET)
-    assert a.meta["engine"].startswith("python") and b.meta["engine"] == "compiled"
-    assert_runs_equal(b, a, tol=TOL)
 
 
 # ---------------------------------------------------------------------------- overrides run

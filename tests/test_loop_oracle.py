@@ -95,6 +95,8 @@ def make_controller(law, robot, saturate, rows):
         return pf.fuzzy_ctc(robot, **kw)
     if law == "pdg":
         return pf.pd_gravity(robot, friction_compensation=rows > 1, **kw)
+    if law == "ctc_nofc":
+        return pf.classical_ctc(robot, friction_compensation=False, **kw)
     if law == "user":
         return SlidingMode(robot, lam=USER_LAM if rows > 1 else USER_LAM[0], **kw)
     if law == "user_scheduler":
@@ -150,7 +152,8 @@ CASES = [
     # the law computed by the oracle itself (per-row gains for the batch)
     Case("euler", "zoh", "ctc_law", "own", "enc+delay", True, "1", disturbance="sine"),
     Case("rk4", "continuous", "ctc_law", "shared", "", True, "3w2", model="plant", gains="rows"),
-    # a user's gain scheduler in Python inside the built-in CTC
+    # CTC without friction compensation; a user's gain scheduler in Python inside the CTC
+    Case("rk4", "zoh", "ctc_nofc", "own", "", True, "3w1", model="plant"),
     Case("euler", "continuous", "user_scheduler", "own", "", True, "3w1"),
     # chunk boundaries: control updates, noise blocks and the sensor state cross them
     Case(
