@@ -10,6 +10,7 @@ from puma_fuzzy import cli
 from puma_fuzzy.results.result import SimulationResult
 
 
+@pytest.mark.slow  # five controllers and every figure: about 3 s
 def test_compare_writes_the_files_it_promises(tmp_path, capsys):
     out = tmp_path / "cmp"
     rc = cli.main(

@@ -183,6 +183,7 @@ def test_ctrl_c_before_any_run_finished_writes_nothing(files, capsys, monkeypatc
     assert not (out / "metrics.json").exists()
 
 
+@pytest.mark.slow  # a comparison and its figures: about 1.5 s
 def test_ctrl_c_while_writing_figures_keeps_metrics_and_results(files, capsys, monkeypatch):
     real_save = cli._save_figure
 

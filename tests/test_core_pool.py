@@ -96,6 +96,7 @@ def _wait_for(predicate, timeout: float, step: float = 0.02) -> bool:
     return predicate()
 
 
+@pytest.mark.slow  # a child interpreter and its workers, killed: 2-3 s
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_workers_die_with_a_killed_parent(tmp_path, sig):
     pid_file = tmp_path / "workers.txt"

@@ -158,12 +158,14 @@ def test_bad_values_say_what_is_allowed(explorer, puma):
         pf.viz.explore(pf.load_robot("ur5"))
 
 
+@pytest.mark.slow  # a fresh interpreter: about 1.5 s
 def test_import_puma_fuzzy_does_not_import_ipywidgets():
     code = "import sys, puma_fuzzy as pf; print('ipywidgets' in sys.modules, callable(pf.explore))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"]
 
 
+@pytest.mark.slow  # full draws to compare pixel for pixel: about 3 s
 def test_redrawing_only_what_changed_gives_the_full_figure(explorer):
     """Lines over the saved background = a full draw, pixel for pixel, on every path.
 

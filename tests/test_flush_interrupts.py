@@ -130,6 +130,7 @@ def test_the_accumulator_is_unchanged_by_an_abandoned_prepare():
         np.testing.assert_array_equal(acc.finish()[k], v)
 
 
+@pytest.mark.slow  # a real SIGINT, 3 s into the run
 def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
     """SIGINT to the parent: the workers agree on one step; metrics equal the logs' own."""
     import os

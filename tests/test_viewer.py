@@ -393,6 +393,7 @@ def test_calls_needing_a_browser_fail_instead_of_blocking(server, puma):
     viewer.close()
 
 
+@pytest.mark.slow  # a meshcat server started and stopped: about 1.5 s
 def test_a_stopped_server_gives_a_viewer_error(puma):
     srv = MeshcatServer()
     viewer = V.Viewer(server=srv, timeout=2.0)
