@@ -363,13 +363,13 @@ def test_the_oracle_tells_every_setting_apart(puma, plants, start):
 
 # ---------------------------------------------------------------------------- more laws
 def check(plant_list, ctrl, reference=REFERENCE, t_final=T_RUN, *, models=None, noise=None,
-          q0=None, v0=None, workers=1, hold=None, what=""):  # fmt: skip
+          q0=None, v0=None, workers=1, hold=None, sensor=None, what=""):  # fmt: skip
     """Run ``simulate`` (one plant, its noise's own stream) or ``simulate_batch`` (shared
     noise, the controller's model ``models``: None for ``ctrl.robot``, else one per plant)
     and the oracle; assert they agree. Return the simulator's plant results."""
     rows = len(plant_list)
     zoh = dict(control="zoh", control_dt=hold * DT) if hold else {}
-    kw = dict(q0=q0, v0=v0, noise=noise, **zoh, **QUIET)
+    kw = dict(q0=q0, v0=v0, noise=noise, sensor=sensor, **zoh, **QUIET)
     if rows == 1 and models is None:
         got = [pf.simulate(plant_list[0], ctrl, reference, t_final, DT, **kw)]
         streams = None if noise is None else [noise_of(noise)]
@@ -385,7 +385,7 @@ def check(plant_list, ctrl, reference=REFERENCE, t_final=T_RUN, *, models=None, 
     ref = reference_run(
         plant_list, bound(ctrl, robots), reference, t_final, DT, hold=hold,
         q0=None if q0 is None else np.broadcast_to(q0, (rows, n)),
-        v0=None if v0 is None else np.broadcast_to(v0, (rows, n)), noise=streams,
+        v0=None if v0 is None else np.broadcast_to(v0, (rows, n)), noise=streams, sensor=sensor,
     )  # fmt: skip
     assert_matches_oracle(got, ref, what)
     return got
@@ -435,8 +435,9 @@ def test_the_tuner_families_run_their_own_command(puma, plants, start, family):
     """One controller of B candidates (stacked per-row schedulers), split between workers."""
     ctrl = family.build(puma, family_params(family), torque_limit=LIMIT)
     noise = pf.MeasurementNoise(NOISE_STD[0], 0.0, seed=5)
-    sensor_free = dict(q0=start[0], v0=start[1], noise=noise, hold=HOLD)
-    check(plants, ctrl, workers=2, **sensor_free, what=family.name)
+    kw = dict(q0=start[0], v0=start[1], noise=noise, hold=HOLD, workers=2, what=family.name)
+    check(plants, ctrl, **kw)
+    check(plants, ctrl, sensor=make_sensor("enc+diff+filter+delay"), **kw)
 
 
 def test_per_row_and_stacked_schedulers_run_their_own_command(puma, plants, start):
@@ -447,9 +448,9 @@ def test_per_row_and_stacked_schedulers_run_their_own_command(puma, plants, star
     stacked = StackedScheduler(
         [per_row, pf.RampScheduler(3, Kp_max=900.0)], sizes=[2, 1]
     )  # fmt: skip
-    for sched, rows in ((per_row, 2), (stacked, B)):
+    for (sched, rows), hold in itertools.product(((per_row, 2), (stacked, B)), (None, HOLD)):
         ctrl = pf.fuzzy_ctc(puma, scheduler=sched)
-        check(plants[:rows], ctrl, q0=start[0][:rows], v0=start[1][:rows], workers=2)
+        check(plants[:rows], ctrl, q0=start[0][:rows], v0=start[1][:rows], workers=2, hold=hold)
 
 
 def test_a_limit_on_some_joints_only(puma, plants, start):
