@@ -26,12 +26,12 @@ def plants(puma):
     return [puma.perturbed(mass_scale=s) for s in np.linspace(0.7, 1.3, B)]
 
 
-def test_a_stacked_scheduler_with_a_user_part_keeps_the_python_loop(puma, plants):
-    """No compiled description from one part: the whole run stays in the Python loop."""
+def test_a_stacked_scheduler_with_a_user_part_runs_as_a_python_law(puma, plants):
+    """No compiled description from one part: the controller's law runs as a Python callback."""
     stacked = StackedScheduler([pf.paper_scheduler(), ConstantGains(300.0, 35.0)], sizes=[3, 2])
     res = pf.simulate_batch(plants, pf.fuzzy_ctc(puma, scheduler=stacked), "paper", 0.02, DT,
                             **QUIET)  # fmt: skip
-    assert res.meta["engine"].startswith("python ("), res.meta["engine"]
+    assert res.meta["law"] == "python callback", res.meta["law"]
 
 
 @pytest.mark.parametrize("sizes", [(5, 300, 1001, 3), (128, 1, 127, 256)])

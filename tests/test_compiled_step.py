@@ -327,28 +327,30 @@ class DampedSliding(pf.Controller):
         return 400.0 * (q_d - q) + 40.0 * (v_d - v) + model.gravity(q)
 
 
-NO_LAW = "gives no compiled law (the Python loop runs it)"
-CTC_NO_LAW = f"ComputedTorqueController {NO_LAW}"
-STACKED = "controller model: method='{}' asks for the stacked Pinocchio models"
+STACKED = "method='{}' asks for the stacked Pinocchio models"
 
 
 def _not_compiled(case, puma):
-    """(controller, run options, the reason meta["engine"] gives) of a run left to Python."""
+    """(controller, run options, where it leaves compiled code) of a run with a Python stage.
+
+    Where: ("law", "python callback") for a law the kernel calls in Python, or
+    ("plant_dynamics", the reason) for models reached through Pinocchio's bindings.
+    """
     ctc = pf.classical_ctc(puma)
+    law = ("law", "python callback")
     if case == "user_controller":
-        return DampedSliding(puma), {}, f"DampedSliding {NO_LAW}"
+        return DampedSliding(puma), {}, law
     if case == "user_scheduler":
-        user = ComputedTorqueController(puma, scheduler=ConstantGains(300.0, 35.0))
-        return user, {}, CTC_NO_LAW
+        return ComputedTorqueController(puma, scheduler=ConstantGains(300.0, 35.0)), {}, law
     if case == "kp_scale":
-        return ctc, dict(kp_scale=np.linspace(0.8, 1.2, B)), CTC_NO_LAW
+        return ctc, dict(kp_scale=np.linspace(0.8, 1.2, B)), law
     if case == "kv_scale_fuzzy":
-        return pf.fuzzy_ctc(puma), dict(kv_scale=1.1), CTC_NO_LAW
+        return pf.fuzzy_ctc(puma), dict(kv_scale=1.1), law
     if case in ("serial", "openmp"):
-        return ctc, dict(method=case), STACKED.format(case)
+        return ctc, dict(method=case), ("plant_dynamics", STACKED.format(case))
     if case == "tanh":
         tanh = pf.classical_ctc(pf.load_puma(friction_model="tanh"))
-        return tanh, {}, "controller model: friction model 'tanh' (compiled step: 'sign')"
+        return tanh, {}, ("plant_dynamics", "friction model 'tanh' (compiled step: 'sign')")
     raise AssertionError(case)
 
 
@@ -357,40 +359,30 @@ def _not_compiled(case, puma):
     ["user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
      "serial", "openmp", "tanh"],
 )  # fmt: skip
-def test_where_the_compiled_step_does_not_apply_the_python_loop_says_why(puma, plants, case):
-    ctrl, kw, why = _not_compiled(case, puma)
+def test_a_run_with_a_python_stage_says_which_and_why(puma, plants, case):
+    ctrl, kw, (key, why) = _not_compiled(case, puma)
     res = pf.simulate_batch(plants, ctrl, "paper", 0.05, DT, **kw, **QUIET)
-    assert res.meta["engine"].startswith("python (")
-    assert why in res.meta["engine"], res.meta["engine"]
+    assert why in res.meta[key], res.meta[key]
     assert res.n_steps == 50 and np.isfinite(res.q).all()
-    with pytest.raises(ConfigurationError, match="engine='compiled' does not apply") as info:
-        pf.simulate_batch(plants, ctrl, "paper", 0.05, DT, engine="compiled", **kw, **QUIET)
-    assert why in str(info.value) and "use engine='auto'" in str(info.value)
 
 
-def test_the_refusal_reaches_the_caller_from_forked_workers(puma, plants):
-    with pytest.raises(ConfigurationError, match=r"does not apply to this run: .*no compiled law"):
-        pf.simulate_batch(
-            plants, pf.classical_ctc(puma), "paper", 0.05, DT,
-            kp_scale=np.linspace(0.8, 1.2, B), workers=2, engine="compiled", **QUIET,
-        )  # fmt: skip
+def test_the_deprecated_engine_keyword_warns_and_changes_nothing(puma):
+    ctrl = pf.fuzzy_ctc(puma)
+    plain = pf.simulate(puma, ctrl, "paper", 0.05, DT, **QUIET)
+    for engine in ("python", "compiled"):
+        with pytest.warns(DeprecationWarning, match=f"engine='{engine}' is deprecated since 0.2.0"):
+            res = pf.simulate(puma, ctrl, "paper", 0.05, DT, engine=engine, **QUIET)
+        np.testing.assert_array_equal(res.tau, plain.tau)
 
 
-def test_auto_is_compiled_for_every_built_in_law(puma, plants):
+def test_every_built_in_law_runs_compiled(puma, plants):
     for kind in KINDS:
         for B_ in (1, B):
             res = pf.simulate_batch(
                 plants[:B_], make_controller(kind, puma, "tight"), "paper", 0.02, DT, **QUIET
             )
-            assert res.meta["engine"] == "compiled", (kind, B_)
-    single = pf.simulate(puma, pf.fuzzy_ctc(puma), "paper", 0.02, DT, **QUIET)
-    assert single.meta["engine"] == "compiled"
-    assert (
-        pf.simulate(puma, pf.fuzzy_ctc(puma), "paper", 0.02, DT, engine="python", **QUIET).meta[
-            "engine"
-        ]
-        == "python (engine='python')"
-    )
+            assert res.meta["law"] == "compiled", (kind, B_)
+            assert res.meta["plant_dynamics"] == "generated", (kind, B_)
 
 
 # ---------------------------------------------------------------------------- overrides run
@@ -433,9 +425,7 @@ def test_a_subclass_that_overrides_the_law_runs_its_override(puma, plants, cls, 
     else:
         mine = cls(puma, Kp=base.Kp, Kv=base.Kv, torque_limit=TIGHT)
     res = pf.simulate(plants[2], mine, "paper", T_FINAL, DT, **QUIET)
-    assert res.meta["engine"] == f"python ({cls.__name__} {NO_LAW})"
-    with pytest.raises(ConfigurationError, match=f"{cls.__name__} gives no compiled law"):
-        pf.simulate(plants[2], mine, "paper", T_FINAL, DT, engine="compiled", **QUIET)
+    assert res.meta["law"] == "python callback"
     # every logged torque is the override's law at the logged state (the base evaluated there)
     for k in range(0, res.t.size, 17):
         args = (res.t[k], res.q[k], res.v[k], res.q_d[k], res.v_d[k], res.a_d[k])
@@ -444,7 +434,7 @@ def test_a_subclass_that_overrides_the_law_runs_its_override(puma, plants, cls, 
             res.tau[k], expected, rtol=0, atol=1e-12 * (1 + np.abs(expected).max())
         )
     plain = pf.simulate(plants[2], base, "paper", T_FINAL, DT, **QUIET)
-    assert plain.meta["engine"] == "compiled"
+    assert plain.meta["law"] == "compiled"
     assert np.abs(plain.tau - res.tau).max() > 1.0  # N m: the override changed the run
 
 

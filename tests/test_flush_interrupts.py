@@ -87,24 +87,34 @@ def _check_against_own_logs(part: pf.BatchResult) -> None:
             )
 
 
-@pytest.mark.parametrize("engine", ["python", "auto"])
+class PythonFuzzyCTC(pf.control.controllers.ComputedTorqueController):
+    """The fuzzy CTC through its own torque(): the kernel runs it as a Python callback."""
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        return super().torque(t, q, v, q_d, v_d, a_d)
+
+
+@pytest.mark.parametrize("law", ["compiled", "python callback"])
 @pytest.mark.parametrize("stage", STAGES)
-def test_an_interrupt_anywhere_in_the_flush_counts_each_step_once(puma, monkeypatch, stage, engine):
+def test_an_interrupt_anywhere_in_the_flush_counts_each_step_once(puma, monkeypatch, stage, law):
     plants = [puma.perturbed(mass_scale=s) for s in (0.9, 1.1)]
     state = _inject(monkeypatch, stage, at_call=2)  # the flush at step 2000
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        ctrl = pf.fuzzy_ctc(puma)
+        if law == "python callback":
+            ctrl = PythonFuzzyCTC(puma, scheduler=pf.paper_scheduler())
         part = pf.simulate_batch(
             plants,
-            pf.fuzzy_ctc(puma),
+            ctrl,
             "paper",
             T_FINAL,
             DT,
             workers=1,
-            engine=engine,
             progress=False,
             on_interrupt="return",
         )
+    assert part.meta["law"] == law
     assert state["fired"]
     assert part.n_steps == 2000  # the chunk interrupted is counted by the final flush
     _check_against_own_logs(part)
@@ -150,7 +160,6 @@ def test_ctrl_c_with_two_workers_ends_every_row_at_the_same_step(puma):
                 100.0,  # s: at least 20 s of work (SlowFuzzyCTC), so the SIGINT lands inside
                 DT,
                 workers=2,
-                engine="python",
                 progress=False,
                 on_interrupt="return",
             )

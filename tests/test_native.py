@@ -449,10 +449,9 @@ def test_an_unpickled_robot_runs_the_compiled_step_to_the_same_numbers(puma):
     plant = puma.perturbed(mass_scale=[1.2, 0.9, 1.1], friction_scale=1.5)
     copy = pickle.loads(pickle.dumps(plant))
     ctrl = pf.fuzzy_ctc(puma)
-    a = pf.simulate(plant, ctrl, "paper", 0.1, 1e-3, engine="compiled", **QUIET)
-    b = pf.simulate(
-        copy, pickle.loads(pickle.dumps(ctrl)), "paper", 0.1, 1e-3, engine="compiled", **QUIET
-    )
+    a = pf.simulate(plant, ctrl, "paper", 0.1, 1e-3, **QUIET)
+    b = pf.simulate(copy, pickle.loads(pickle.dumps(ctrl)), "paper", 0.1, 1e-3, **QUIET)
+    assert a.meta["plant_dynamics"] == b.meta["plant_dynamics"] == "generated"
     for name in ("q", "v", "a", "tau", "Kp", "Kv"):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name), err_msg=name)
 

@@ -33,7 +33,7 @@ warnings.simplefilter("always")
 with warnings.catch_warnings(record=True) as caught:
     robot = pf.load_puma()
     engines = [pf.simulate(robot, pf.classical_ctc(robot), "paper", 0.05, 1e-3,
-                           progress=False).meta["engine"] for _ in range(2)]
+                           progress=False).meta["plant_dynamics"] for _ in range(2)]
 fallback = [str(w.message) for w in caught if issubclass(w.category, native.NativeFallbackWarning)]
 path = native.library_path(robot.model)
 print(json.dumps({"engines": engines, "warnings": fallback, "status": native.status(),
@@ -97,7 +97,7 @@ def test_a_damaged_library_is_never_loaded_and_is_rebuilt(copied_cache, puma, ur
     if how != "foreign":
         assert cache.damage(lib) is not None
     report, err = child_report(copied_cache)
-    assert report["engines"] == ["compiled", "compiled"], err
+    assert report["engines"] == ["generated", "generated"], err
     assert report["whole"] and report["warnings"] == []
     assert "rebuilding" in err  # it said what it did
     assert cache.damage(lib) is None
@@ -108,9 +108,7 @@ def test_a_damaged_library_without_a_compiler_falls_back_and_says_so_once(copied
     lib = copied_cache / native.library_path(puma.model).name
     _damage(lib, "truncated")
     report, _ = child_report(copied_cache, no_compiler=True)
-    assert report["engines"][0].startswith("python (") and report["engines"][1].startswith(
-        "python ("
-    )
+    assert "generated" not in report["engines"] and len(set(report["engines"])) == 1
     assert len(report["warnings"]) == 1
     msg = report["warnings"][0]
     assert "7x slower" in msg and "apt-get install g++" in msg and "truncated" in msg
@@ -120,7 +118,7 @@ def test_a_damaged_library_without_a_compiler_falls_back_and_says_so_once(copied
 @pytest.mark.slow
 def test_a_built_library_works_without_a_compiler(copied_cache):
     report, err = child_report(copied_cache, no_compiler=True)
-    assert report["engines"] == ["compiled", "compiled"], err
+    assert report["engines"] == ["generated", "generated"], err
     assert report["warnings"] == [] and report["status"].startswith("generated dynamics ready")
 
 

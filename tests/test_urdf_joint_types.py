@@ -10,8 +10,10 @@ mimic joints are refused with :class:`~puma_fuzzy.errors.UnsupportedJointError`.
 from __future__ import annotations
 
 import math
+import os
 import tempfile
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pinocchio as pin
@@ -157,10 +159,11 @@ def test_generated_chains_simulate_as_pinocchio_says(chain, kind):
     make = {"ctc": pf.classical_ctc, "fuzzy": pf.fuzzy_ctc, "pd": pf.pd_gravity}[kind]
     traj = _sine(n, 0.3)
     dt = 1e-3
-    # the Python loop: a compiled step would build one library per random structure
-    res = pf.simulate(
-        robot, make(robot), traj, t_final=0.02, dt=dt, divergence_limit=1e8, engine="python"
-    )
+    # Pinocchio's bindings as the dynamics stage: generated code would build one library per
+    # random structure
+    with mock.patch.dict(os.environ, {"PUMA_FUZZY_NATIVE": "0"}):
+        res = pf.simulate(robot, make(robot), traj, t_final=0.02, dt=dt, divergence_limit=1e8)
+    assert res.meta["plant_dynamics"] == "native step off (PUMA_FUZZY_NATIVE=0)"
     assert res.q.shape == (21, n)
     for k in range(res.t.size - 1):
         tau = res.tau[k] - robot.friction(res.v[k])

@@ -71,7 +71,7 @@ def test_monte_carlo_on_a_pool_whose_worker_dies_keeps_the_finished_chunks(puma)
     steps = 51  # t_final / dt + 1 torque calls per chunk (Euler, continuous control)
     ctrl = _KillingPD(puma, kill_at=2 * steps + 10)  # inside the third chunk
     unc = PlantUncertainty(mass_scale=Uniform(0.9, 1.1))
-    kw = dict(chunk_size=2, progress=False, transient=0.025, engine="python")
+    kw = dict(chunk_size=2, progress=False, transient=0.025)
     with _pool() as pool:
         with pytest.raises(WorkersLost, match="3 of 5 tasks lost") as err:
             pf.monte_carlo(puma, ctrl, "paper", 0.05, 1e-3, unc, 10, 3, executor=pool, **kw)
@@ -183,7 +183,7 @@ def test_a_killed_forked_batch_worker_keeps_the_other_workers_rows(puma):
     """7 plants on 2 workers (4 + 3 rows): the 3-row worker dies; the 4 rows are kept."""
     plants = [puma.perturbed(mass_scale=s) for s in np.linspace(0.8, 1.2, 7)]
     ctrl = _KillInWorker(puma, rows=3, at_call=2500)
-    kw = dict(workers=2, engine="python", progress=False, transient=0.5)
+    kw = dict(workers=2, progress=False, transient=0.5)
     with pytest.raises(WorkersLost, match=r"batch worker 1 of 2 died .* plants 4..6 NaN") as err:
         pf.simulate_batch(plants, ctrl, "paper", 5.0, 1e-3, **kw)
     part = err.value.partial
