@@ -64,6 +64,10 @@ class Dynamics(Protocol):
         """Return the models of rows lo..hi-1."""
         ...
 
+    def describe(self) -> dict[str, Any]:
+        """Return how the models are evaluated (JSON-ready, for the result's metadata)."""
+        ...
+
     def native_rows(self) -> Any:
         """Return the models' generated dynamics (``NativeRows``).
 

@@ -36,9 +36,13 @@ from typing import Any
 
 import numpy as np
 
+from ..contracts import Dynamics
+from ..control.base import Controller
 from ..results.batch_result import METRIC_NAMES, SIGNALS
 from ..results.metrics import MetricsAccumulator
 from . import kernel, stages
+from .disturbances import NoiseStreams
+from .measurement import SensorState
 
 __all__ = ["CHUNK", "Loop", "chunk_steps", "run_loop"]
 
@@ -73,16 +77,15 @@ class Loop:
         log_idx: step indices logged (sorted); empty for metrics only.
         signals: logged signal names (subset of SIGNALS).
         band, transient: metric settings (rad per joint, s).
-        engine: "auto" (the compiled step where it applies, else the Python loop),
-            "python" or "compiled" (refused where it does not apply).
+        engine: the deprecated ``engine=`` as given (one loop runs every run).
         chunk: steps per chunk (0: :func:`chunk_steps` of the rows); forked workers share
             one, so their chunk boundaries, and the step where a stop ends them, agree.
 
     """
 
-    plant: Any
-    controller: Any
-    noise: Any
+    plant: Dynamics
+    controller: Controller
+    noise: NoiseStreams | None
     q0: np.ndarray
     v0: np.ndarray
     t: np.ndarray
@@ -101,7 +104,7 @@ class Loop:
     signals: tuple[str, ...]
     band: np.ndarray
     transient: float
-    sensor: Any = None
+    sensor: SensorState | None = None
     engine: str = "auto"
     chunk: int = 0
 
@@ -359,6 +362,7 @@ def _drive(
                 return True
         elif code == kernel.NEED_NOISE:
             st["written"] = k
+            assert noise is not None  # the kernel draws only with noise
             if hasattr(noise, "take"):  # NoiseStreams: the block in a few generator calls
                 Nq, Nv = noise.take(block)
             else:  # a NoiseSource's streams with next() only
