@@ -111,7 +111,7 @@ def test_a_damaged_library_without_a_compiler_falls_back_and_says_so_once(copied
     assert "generated" not in report["engines"] and len(set(report["engines"])) == 1
     assert len(report["warnings"]) == 1
     msg = report["warnings"][0]
-    assert "7x slower" in msg and "apt-get install g++" in msg and "truncated" in msg
+    assert "10x slower" in msg and "apt-get install g++" in msg and "truncated" in msg
     assert not report["whole"]
 
 

@@ -17,9 +17,9 @@ about 0.25 us for both. No dynamics are written by hand:
 Both are built at first use (a progress line says so) into ``$PUMA_FUZZY_CACHE_DIR``
 (default ``~/.cache/puma_fuzzy``), checked before they are used
 (:mod:`~puma_fuzzy.model.native_cache`), and agree with ``pin.rnea`` / ``pin.aba`` to about
-1e-14 relative (tested to 1e-12). Without a compiler, or when a build fails, the run goes on
-in the Python loop (Pinocchio's bindings, the same numbers to rounding, about 7x slower) and
-one warning names the slowdown and the fix. ``PUMA_FUZZY_NATIVE=0`` turns it off.
+1e-14 relative (tested to 1e-12). Without a compiler, or when a build fails, the simulation
+kernel reaches the robot through Pinocchio's Python bindings (the same numbers to rounding,
+about 10x slower for one plant, 4x for a batch) and one warning names the slowdown and the fix. ``PUMA_FUZZY_NATIVE=0`` turns it off.
 
 Structures: joints with one degree of freedom (revolute or prismatic, about a frame axis or
 any axis), nq = nv, gravity without an angular part; :func:`unsupported_reason` names
@@ -483,13 +483,14 @@ def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -
 
 
 def fallback(reason: str) -> str:
-    """Warn once per process that runs go on in the Python loop, and why; return the reason."""
+    """Warn once per process that runs use Pinocchio's bindings, and why; return the reason."""
     if not _WARNED:
         _WARNED.append(reason)
         warnings.warn(
-            "puma_fuzzy: the generated dynamics are unavailable, so simulations run in the "
-            f"Python loop (the same numbers, about 7x slower): {reason}. Fix: install a C/C++ "
-            "compiler (apt-get install g++), then run `puma-fuzzy build-native`.",
+            "puma_fuzzy: the generated dynamics are unavailable, so simulations reach the robot "
+            "through Pinocchio's Python bindings (the same numbers, about 10x slower for one "
+            f"plant, 4x for a batch): {reason}. Fix: install a C/C++ compiler "
+            "(apt-get install g++), then run `puma-fuzzy build-native`.",
             NativeFallbackWarning,
             stacklevel=3,
         )
