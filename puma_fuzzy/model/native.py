@@ -19,7 +19,8 @@ Both are built at first use (a progress line says so) into ``$PUMA_FUZZY_CACHE_D
 (:mod:`~puma_fuzzy.model.native_cache`), and agree with ``pin.rnea`` / ``pin.aba`` to about
 1e-14 relative (tested to 1e-12). Without a compiler, or when a build fails, the simulation
 kernel reaches the robot through Pinocchio's Python bindings (the same numbers to rounding,
-about 10x slower for one plant, 4x for a batch) and one warning names the slowdown and the fix. ``PUMA_FUZZY_NATIVE=0`` turns it off.
+about 10x slower for one plant, 4x for a batch) and one warning names the slowdown and the
+fix. ``PUMA_FUZZY_NATIVE=0`` turns it off.
 
 Structures: joints with one degree of freedom (revolute or prismatic, about a frame axis or
 any axis), nq = nv, gravity without an angular part; :func:`unsupported_reason` names
