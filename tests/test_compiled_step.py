@@ -350,7 +350,7 @@ def _not_compiled(case, puma):
         return ctc, dict(method=case), ("plant_dynamics", STACKED.format(case))
     if case == "tanh":
         tanh = pf.classical_ctc(pf.load_puma(friction_model="tanh"))
-        return tanh, {}, ("plant_dynamics", "friction model 'tanh' (compiled step: 'sign')")
+        return tanh, {}, ("controller_dynamics", "friction model 'tanh' (compiled step: 'sign')")
     raise AssertionError(case)
 
 

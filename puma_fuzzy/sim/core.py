@@ -226,6 +226,11 @@ def run_loop(
             "engine": "compiled",
             "law": "compiled" if law.law is not stages.python_law else "python callback",
             "plant_dynamics": plant_dyn.reason or "generated",
+            "controller_dynamics": (
+                "in the Python law"
+                if law.law is stages.python_law
+                else ctrl_dyn.reason or "generated"
+            ),
         },
     }
 

@@ -121,10 +121,11 @@ class Stage(WrapperAddressProtocol):  # type: ignore[misc]
     def __init__(self, fn: Any, signature: Any):
         self.fn = fn
         self._signature = signature
+        self._address = int(_get_wrapper_address(fn, signature))  # numba asks at every call
 
     def __wrapper_address__(self) -> int:
         """Return the address of the compiled function's C wrapper."""
-        return int(_get_wrapper_address(self.fn, self._signature))
+        return self._address
 
     def signature(self) -> Any:
         """Return the stage's numba signature."""
