@@ -46,12 +46,15 @@ import sys
 import time
 
 import numpy as np
+from numba import njit
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 import puma_fuzzy as pf  # noqa: E402
+from puma_fuzzy.model import native  # noqa: E402
+from puma_fuzzy.sim import stages  # noqa: E402
 
 TARGET_SINGLE = 700_000  # steps/s (issue 19)
 TARGET_RATIO_FIXED = 1.3  # fuzzy time within 1.3x of fixed-gain time
@@ -73,7 +76,9 @@ class SlidingModeCTC(pf.Controller):
         \tau = \hat M(q)\big(\ddot q_d + \lambda\dot e + k\,\mathrm{sat}(s/\phi)\big)
         + \hat C\dot q + \hat G + \hat F(\dot q)
 
-    ``self.model`` is the controller's model of each row, bound by the simulator.
+    Only ``torque()`` is written, so the kernel calls it back in Python every control update
+    (``result.meta["law"] == "python callback"``). ``self.model`` is the controller's model
+    of each row, bound by the simulator.
     """
 
     def __init__(self, robot, lam=20.0, k=50.0, phi=0.1):
@@ -88,6 +93,41 @@ class SlidingModeCTC(pf.Controller):
         s = ed + self.lam * e
         a = a_d + self.lam * ed + self.k * np.clip(s / self.phi, -1.0, 1.0)
         return self.model.inverse_dynamics(q, v, a)
+
+
+@pf.law_stage
+def sliding_mode_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # noqa: E741 - stage signature
+    """a = a_d + lam e' + k tanh(s / phi), s = e' + lam e; tau = M a + C v + G + F(v).
+
+    The compiled sliding-mode CTC of docs/controllers.md ("A law at compiled speed"), defined
+    in this file so that numba caches it on disk.
+    """
+    B, n = q.shape
+    lam, phi, rows = F[0], F[1], I[0]  # F = lam, phi, k (rows x n); rows = 1 or B
+    a = np.empty_like(q)
+    for b in range(B):
+        r = 0 if rows == 1 else b
+        for j in range(n):
+            e, ed = qd[b, j] - q[b, j], vd[b, j] - v[b, j]
+            a[b, j] = ad[b, j] + lam * ed + F[2 + r * n + j] * np.tanh((ed + lam * e) / phi)
+    status = stages.inverse_dynamics(dyn, q, v, a, tau)
+    return status if status != stages.OK else stages.add_friction(dyn, v, tau)
+
+
+class CompiledSlidingModeCTC(pf.Controller):
+    """A user's law at compiled speed: :func:`sliding_mode_law` as the kernel's law stage."""
+
+    row_parameters = ("k",)
+
+    def __init__(self, robot, lam=20.0, k=60.0, phi=0.05, **kwargs):
+        super().__init__(robot, name="sliding-mode CTC (numba law)", **kwargs)
+        self.lam, self.phi = float(lam), float(phi)  # 1/s, rad/s
+        self.k = np.asarray(k, dtype=float) * np.ones(self.n_joints)  # rad/s^2
+
+    def law_stage(self, n_rows):  # noqa: D102 - documented in the class
+        k = self.k.reshape(-1, self.n_joints)
+        F = np.concatenate([[self.lam, self.phi], k.ravel()])
+        return pf.LawStage(sliding_mode_law, F=F, I=np.array([k.shape[0]]))
 
 
 def _peak_mb() -> float:
@@ -123,16 +163,17 @@ def _controller(robot, gains: str):
         return pf.classical_ctc(robot)
     if gains == "user":
         return SlidingModeCTC(robot)
-    raise ValueError(f"gains must be fuzzy, fixed or user; got {gains!r}")
+    if gains == "user_numba":
+        return CompiledSlidingModeCTC(robot)
+    raise ValueError(f"gains must be fuzzy, fixed, user or user_numba; got {gains!r}")
 
 
 # ---------------------------------------------------------------------------- cases (in a child)
-def case_single(
-    kind: str, integrator: str, t_final: float, repeats: int, engine: str = "auto"
-) -> dict:
+def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dict:
+    """One ``simulate`` of the Puma, every step logged; the best of ``repeats`` runs."""
     robot = pf.load_puma()
     ctrl = _controller(robot, kind)
-    opts = dict(integrator=integrator, progress=False, engine=engine)
+    opts = dict(integrator=integrator, progress=False)
     pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, **opts)  # warm
     times = []
     for _ in range(repeats):
@@ -142,8 +183,9 @@ def case_single(
     steps = r.n_samples - 1
     wall, cpu = min(times)
     return {
-        "case": f"single_{kind}_{integrator}" + ("" if engine == "auto" else f"_{engine}"),
-        "engine": r.meta.get("engine"),
+        "case": f"single_{kind}_{integrator}",
+        "law": r.meta.get("law"),
+        "plant_dynamics": r.meta.get("plant_dynamics"),
         "steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / wall,
@@ -204,11 +246,11 @@ def case_profile(t_final: float) -> dict:
 
 
 def case_breakdown(t_final: float, reps: int = 20000) -> dict:
-    """Microseconds per call of what one step of the single fuzzy run calls (B = 1 arrays).
+    """Microseconds per call of the numpy pieces a Python ``torque()`` calls (B = 1 arrays).
 
-    The step itself is the wall time of ``simulate`` over its steps, in the Python loop and in
-    the compiled step; what the Python loop spends besides the controller and the plant is
-    logging, the Euler update, the divergence check, the chunked metrics.
+    What a controller that only writes ``torque()`` pays per control update in its callback
+    (the controller's model, the scheduler, one numpy operation), beside the whole step of the
+    single fuzzy run and the generated RNEA + ABA from compiled code (:func:`case_dynamics`).
     """
     import pinocchio as pin
 
@@ -229,6 +271,7 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         "scheduler.gains(e, edot)": lambda: sched.gains(e, ed),
         "fuzzy CTC: controller.command": lambda: fuzzy.command(0.0, q, v, qd, vd, ad),
         "fixed CTC: controller.command": lambda: fixed.command(0.0, q, v, qd, vd, ad),
+        "model.inverse_dynamics (RNEA + friction)": lambda: model.inverse_dynamics(q, v, ad),
         "plant: forward_dynamics (aba + friction)": lambda: model.forward_dynamics(q, v, tau),
         "friction F(v)": lambda: model.friction(v),
         "one numpy op on (1, 3), q + dt * v": lambda: q + 1e-3 * v,
@@ -238,45 +281,66 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         fn()
         best = min(timeit_once(fn, reps) for _ in range(5))
         out["us"][name] = best * 1e6
-    from puma_fuzzy.model import native
-
-    if native.available():  # the two Pinocchio calls of a step from compiled code
-        from numba import njit
-
-        from puma_fuzzy.sim.compiled_step import _native_rows
-
-        @njit
-        def native_loop(N, fns, h, q, v, a, t, out):
-            for _ in range(N):
-                _native_rows(fns[0], h, q, v, a, t, False, 0)
-                _native_rows(fns[1], h, q, v, t, out, True, 0)
-
-        rows = RobotDynamics.shared(robot, convention="local").native_rows()
-        fns = np.array([rows.rnea_fn, rows.aba_fn], dtype=np.int64)
-        t_, o_ = np.empty((1, 3)), np.empty((1, 3))
-        native_loop(10, fns, rows.handles, q, v, ad, t_, o_)
-        best = 1e9
-        for _ in range(5):
-            t0 = time.perf_counter()
-            native_loop(reps * 5, fns, rows.handles, q, v, ad, t_, o_)
-            best = min(best, (time.perf_counter() - t0) / (reps * 5))
-        out["us"]["rnea + aba from compiled code (generated dynamics)"] = best * 1e6
+    dyn = case_dynamics(1)
+    if "us_per_plant_step" in dyn:
+        out["us"]["generated rnea + aba from compiled code"] = dyn["us_per_plant_step"]
     ctrl = pf.fuzzy_ctc(robot)
-    for engine in ("python", "compiled"):
-        pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False, engine=engine)
-        walls = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False, engine=engine)
-            walls.append(time.perf_counter() - t0)
-        out["us"][f"whole step of simulate, {engine} loop"] = min(walls) / (r.n_samples - 1) * 1e6
-    us = out["us"]
-    rest = (
-        us["whole step of simulate, python loop"]
-        - us["fuzzy CTC: controller.command"]
-        - us["plant: forward_dynamics (aba + friction)"]
-    )
-    out["us"]["python loop: rest (log, Euler, checks, metrics)"] = rest
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
+        walls.append(time.perf_counter() - t0)
+    out["us"]["whole step of simulate, fuzzy CTC"] = min(walls) / (r.n_samples - 1) * 1e6
+    return out
+
+
+@njit(cache=True)
+def _dynamics_loop(N, fns, hc, hp, world, q, v, a, tau, ddq):  # pragma: no cover - compiled
+    """N steps of the dynamics of a step: RNEA on the controller's model, ABA on each plant."""
+    B, n = q.shape
+    shared = hp.shape[0] == 1
+    off = n * 8
+    for _ in range(N):
+        for b in range(B):
+            o = b * off
+            native.call_rnea(fns[0], hc[0], q.ctypes.data + o, v.ctypes.data + o,
+                             a.ctypes.data + o, tau.ctypes.data + o)  # fmt: skip
+            native.call_aba(fns[1], hp[0] if shared else hp[b], q.ctypes.data + o,
+                            v.ctypes.data + o, tau.ctypes.data + o, ddq.ctypes.data + o,
+                            world)  # fmt: skip
+
+
+def case_dynamics(B: int, reps: int = 5) -> dict:
+    """Microseconds per plant-step of the generated RNEA + ABA alone, from compiled code.
+
+    What one step of ``simulate_batch`` (fuzzy CTC, the plants of :func:`_plants`) spends in
+    the dynamics: the controller's RNEA on the nominal model and each plant's ABA, called
+    through ``puma_fuzzy.model.native`` from a numba loop over B rows, as the kernel calls
+    them. The kernel's own work per plant-step is a run's time per plant-step minus this.
+    """
+    from puma_fuzzy.model.dynamics import RobotDynamics
+
+    nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
+    ctrl_rows = RobotDynamics.shared(nominal).native_rows()
+    plant_rows = RobotDynamics.per_row(plants).native_rows()
+    if isinstance(ctrl_rows, str) or isinstance(plant_rows, str):
+        return {"case": f"dynamics_B{B}", "error": f"no generated dynamics: {native.status()}"}
+    fns = np.array([ctrl_rows.rnea_fn, plant_rows.aba_fn], dtype=np.int64)
+    rng = np.random.default_rng(2)
+    q, v, a = (rng.uniform(-0.5, 0.5, (B, 3)) for _ in range(3))
+    tau, ddq = np.empty((B, 3)), np.empty((B, 3))
+    args = (fns, ctrl_rows.handles, plant_rows.handles, plant_rows.world, q, v, a, tau, ddq)
+    _dynamics_loop(2, *args)
+    N = max(200, 200_000 // B)
+    best = 1e9
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _dynamics_loop(N, *args)
+        best = min(best, (time.perf_counter() - t0) / (N * B))
+    out = {"case": f"dynamics_B{B}", "plants": B, "us_per_plant_step": best * 1e6}
+    out["steps_per_s" if B == 1 else "plant_steps_per_s"] = 1.0 / best
+    out["wall_s"] = best * N * B
     return out
 
 
@@ -288,8 +352,6 @@ def case_c_loop(B: int, t_final: float, log: bool) -> dict:
     joint angles are checked against ``simulate_batch``'s.
     """
     import tempfile
-
-    from puma_fuzzy.model import native
 
     nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
     dyn = native.dynamics_for(nominal.model)
@@ -371,8 +433,6 @@ def case_rollout(B: int, t_final: float, threads: int = 2) -> dict:
 def case_build(tmp_cache: str) -> dict:
     """Seconds to build the generator and the Puma's library in an empty cache; load time."""
     os.environ["PUMA_FUZZY_CACHE_DIR"] = tmp_cache
-    from puma_fuzzy.model import native
-
     robot = pf.load_puma()
     t0 = time.perf_counter()
     native.build_generator()
@@ -408,7 +468,6 @@ def case_batch(
     integrator: str = "euler",
     noise: bool = False,
     workers: int | None = None,
-    engine: str = "auto",
 ) -> dict:
     nominal, plants = _plants(B)
     ctrl = _controller(nominal, gains)
@@ -419,7 +478,7 @@ def case_batch(
     }[log]
     if noise:
         kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
-    opts = dict(integrator=integrator, progress=False, workers=workers, engine=engine)
+    opts = dict(integrator=integrator, progress=False, workers=workers)
     pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
     t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
@@ -427,7 +486,6 @@ def case_batch(
     steps = res.n_steps
     name = f"batch{B}_{gains}" + ("" if integrator == "euler" else f"_{integrator}")
     name += ("_noise" if noise else "") + f"_{log}" + ("" if workers is None else f"_w{workers}")
-    name += "" if engine == "auto" else f"_{engine}"
     out = {
         "case": name,
         "plants": B,
@@ -439,7 +497,8 @@ def case_batch(
         "log_mb": res.memory_bytes() / 1e6,
         "workers": res.meta["workers"],
         "method": res.meta["method"],
-        "engine": res.meta.get("engine"),
+        "law": res.meta.get("law"),
+        "plant_dynamics": res.meta.get("plant_dynamics"),
         "diverged": int(np.count_nonzero(res.diverged)),
         "median_rms_error_deg": float(np.degrees(np.median(res.metrics["rms_error"]))),
     }
@@ -460,6 +519,75 @@ def case_batch(
         out["max_deviation_vs_single"] = worst
     out["peak_rss_mb"] = _peak_mb()
     return out
+
+
+def case_realistic(B: int, t_final: float, loop: str) -> dict:
+    """The study's realistic loop, or the plain fuzzy batch under the same options, B rows.
+
+    ``loop="realistic"``: the study's sensor (``pf.Sensor``: encoder of 2**18 counts per
+    revolution, velocity by filtered differences at 200 Hz, one-period delay, std_q = 2e-5 rad
+    of noise; ``studies.study.STANDARD``) and B candidates of the tuner's fuzzy family with the
+    peak on its 0.1 grid, sorted as ``tune`` sorts them: a ``StackedScheduler`` of per-row fuzzy
+    blocks (``FuzzyFamily.build``). ``loop="plain"``: one shared ``fuzzy_ctc``, no sensor.
+    Both: the plants of :func:`_plants`, ZOH at 1 kHz, ``torque_limit="urdf"``, random starts
+    within 9 deg, metrics only, one process (``workers=1``), as the tuner runs them.
+    """
+    import math
+
+    from puma_fuzzy.studies import study
+    from puma_fuzzy.studies.families import FuzzyFamily, Param
+
+    nominal, plants = _plants(B)
+    n = int(nominal.nv)
+    rng = np.random.default_rng(7)
+    q0 = np.deg2rad(rng.uniform(-9.0, 9.0, (B, n)))
+    opts = dict(torque_limit="urdf")
+    kw = dict(q0=q0, log_every=0, workers=1, progress=False, control="zoh", control_dt=1e-3)
+    if loop == "plain":
+        ctrl = pf.fuzzy_ctc(nominal, **opts)
+    elif loop == "realistic":
+        s = study.STANDARD
+        kw["sensor"] = pf.Sensor(
+            counts_per_rev=s.counts_per_rev, velocity="difference",
+            velocity_cutoff=s.velocity_cutoff, delay=s.delay,
+            noise=pf.MeasurementNoise(std_q=s.std_q, seed=1),
+        )  # fmt: skip
+        kp = Param(50.0, 5000.0, log=True, per_joint=True)
+        fam = FuzzyFamily(Kp_min=kp, Kv_min=Param(5.0, 200.0, log=True, per_joint=True))
+        params = {}
+        for name, p in fam.space.items():  # B random candidates, as bench_tune draws them
+            shape = (B, n) if p.per_joint else (B, 1)
+            if p.step is not None:
+                m = int(math.floor((p.high - p.low) / p.step + 1e-9))
+                x = p.low + p.step * rng.integers(0, m + 1, size=shape)
+            elif p.log:
+                x = np.exp(rng.uniform(math.log(p.low), math.log(p.high), size=shape))
+            else:
+                x = rng.uniform(p.low, p.high, size=shape)
+            params[name] = np.broadcast_to(x, (B, n)).copy()
+        order = np.argsort(fam.group_key(fam.complete(params, B, n)), kind="stable")
+        params = {k: v[order] for k, v in params.items()}
+        ctrl = fam.build(nominal, fam.complete(params, B, n), **opts)
+    else:
+        raise ValueError(f"loop must be plain or realistic; got {loop!r}")
+    pf.simulate_batch(plants, ctrl, "paper", 0.05, 1e-3, **kw)  # warm up
+    t0, c0 = time.perf_counter(), _cpu()
+    res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **kw)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    return {
+        "case": f"batch{B}_{loop}_w1",
+        "plants": B,
+        "steps": res.n_steps,
+        "wall_s": wall,
+        "plant_steps_per_s": B * res.n_steps / wall,
+        "plant_steps_per_cpu_s": B * res.n_steps / cpu,
+        "law": res.meta.get("law"),
+        "plant_dynamics": res.meta.get("plant_dynamics"),
+        "controller": type(ctrl).__name__,
+        "scheduler": type(getattr(ctrl, "scheduler", None)).__name__,
+        "diverged": int(np.count_nonzero(res.diverged)),
+        "peak_rss_mb": _peak_mb(),
+    }
 
 
 def case_engine(B: int) -> dict:
@@ -515,6 +643,8 @@ CASES = {
     "profile": case_profile,
     "breakdown": case_breakdown,
     "batch": case_batch,
+    "realistic": case_realistic,
+    "dynamics": case_dynamics,
     "engine": case_engine,
     "c_loop": case_c_loop,
     "rollout": case_rollout,
@@ -650,8 +780,6 @@ def main() -> int:
 
     quick = args.quick
     import tempfile
-
-    from puma_fuzzy.model import native
 
     with tempfile.TemporaryDirectory() as tmp:  # the first-use cost, in an empty cache
         build = _child("build", tmp_cache=tmp)
