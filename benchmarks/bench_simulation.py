@@ -1,7 +1,7 @@
 """Benchmark: single and batch Puma simulations, against MuJoCo and the Robotics Toolbox.
 
 Run: ``python benchmarks/bench_simulation.py [--rtb-python PATH] [--quick] [--json FILE]``
-(about 4-5 minutes on 2 cores; ``--quick`` about a minute). Peers, measured in the same run and
+(about 5-6 minutes on 2 cores; ``--quick`` a few minutes). Peers, measured in the same run and
 interleaved with our cases in rounds:
 
 - MuJoCo (``pip install mujoco`` into this venv, for the benchmark only): the same fuzzy CTC
@@ -18,18 +18,32 @@ share from every case), so figures are medians over interleaved rounds and ratio
 of per-round ratios. Beside each wall-clock rate, the "on-CPU" rate divides the same count
 by the CPU time of the run (per worker): what the run would do with its cores to itself.
 
-Cases (issue 9):
+Cases (issues 9, 18, 19). Every run goes through the one loop, the compiled kernel; each case
+records ``result.meta["law"]`` ("compiled" or "python callback") and
+``meta["plant_dynamics"]`` ("generated" or why not):
 
 1. single: fuzzy CTC on the Puma, 10 s, semi-implicit Euler at 1 kHz, every step logged
-   (``simulate``); the same with fixed gains; the MuJoCo and RTB loops; fuzzy RK4 reported.
+   (``simulate``); in the same rounds: the same with RK4 (RK4 time / Euler time), fixed
+   gains, a user's numba law (:class:`CompiledSlidingModeCTC`, the compiled sliding-mode CTC
+   of docs/controllers.md; its time / the built-in fuzzy CTC's), a user's numpy ``torque()``
+   (:class:`SlidingModeCTC`, run by the kernel as a Python callback; steps/s), the generated
+   RNEA + ABA alone from a numba loop (``dynamics``: the kernel's own work per step is the
+   fuzzy run's time per step minus this), the MuJoCo and RTB loops and a C loop of the
+   fixed-gain step (``_c_step_peer.c``). Then the MuJoCo agreement check and ``breakdown``
+   (what the numpy pieces of a Python ``torque()`` cost per call).
 2. batch: 1000 plants with distinct parameters (``PlantUncertainty``), fuzzy CTC, metrics
-   only (``log_every=0``), workers auto (2 here): 10 s with Euler; fixed gains, measurement
-   noise and a user's own numpy controller (:class:`SlidingModeCTC`, below) 5 s; RK4 2 s.
-   Plant-steps/s; wall time includes building the stacked models and forking.
-   Then q logged every step in float64 (compared with single simulations of 4 plants) and
-   every signal in float32 (peak memory).
+   only (``log_every=0``), workers auto (2 here): 10 s with Euler, and the user's numba law
+   10 s; fixed gains, measurement noise and the user's numpy ``torque()`` 5 s; RK4 2 s;
+   ``mujoco.rollout`` of 1000 models; the dynamics alone at 1000 rows (the kernel's own work
+   per plant-step on CPU time, per worker). Plant-steps/s; wall time includes building the
+   models and forking. Then q logged every step in float64 (compared with single
+   simulations of 4 plants) and every signal in float32 (peak memory).
 3. small batches as an optimiser runs them: 24, 96, 192 plants, one process (``workers=1``),
-   fuzzy CTC, 2 s, metrics only.
+   fuzzy CTC, 2 s, metrics only; at 192 rows fixed gains and the C loop, the dynamics alone
+   (the kernel's own work per plant-step), and the study's realistic loop (``pf.Sensor``:
+   2**18-count encoder, velocity by filtered differences, one-period delay, noise; the
+   tuner's fuzzy family as a ``StackedScheduler`` of per-row blocks) beside the plain fuzzy
+   batch under the same options (ZOH 1 kHz, ``torque_limit="urdf"``).
 4. engine: forward dynamics of 1000 distinct plants per step (BatchDynamics methods, and the
    naive per-sample ModelPool that is fast but wrong).
 """
@@ -64,6 +78,11 @@ TARGET_BATCH = 2_500_000  # plant-steps/s, 1000 plants, 2 cores (issue 19)
 TARGET_VS_ROLLOUT = 2.5  # x mujoco.rollout of the same 1000 models, 2 threads (issue 19)
 TARGET_SMALL = 1_500_000  # plant-steps/s, 192 rows, one process (issue 19)
 TARGET_VS_C = 1.3  # our time within 1.3x of a C loop of the same step (issue 19)
+TARGET_USER_LAW = 1.2  # a user's numba law: time within 1.2x of the built-in fuzzy CTC (issue 18)
+TARGET_RK4 = 4.5  # RK4 time at most 4.5x Euler's (issue 18)
+TARGET_REALISTIC = 0.77  # x the plain fuzzy batch, 192 rows, one process (issue 18)
+TARGET_KERNEL_SINGLE = 1.0  # us per step besides RNEA + ABA, B = 1 (issue 18)
+TARGET_KERNEL_BATCH = 0.3  # us per plant-step besides RNEA + ABA, batches (issue 18)
 TARGET_EQUAL = 1e-12  # rad, batch vs single
 TARGET_MUJOCO_DEG = 1e-3  # deg, MuJoCo vs simulate
 
@@ -755,6 +774,27 @@ def _ratio(runs: dict, num: str, den: str, key: str, invert: bool = False) -> fl
     return statistics.median(vals) if vals else None
 
 
+def _kernel_us(runs: dict, case: str, dyn: str, cpu: bool = False) -> float | None:
+    """Median over rounds of the kernel's own us per plant-step: the run's minus the dynamics'.
+
+    The run's time per plant-step is its wall time over its plant-steps (B = 1 or one process),
+    or with ``cpu`` its CPU time over them (forked workers: per worker); ``dyn`` is the same
+    round's :func:`case_dynamics` (the generated RNEA + ABA alone).
+    """
+    vals = []
+    for a, d in zip(runs.get(case, []), runs.get(dyn, []), strict=False):
+        if "us_per_plant_step" not in d:
+            continue
+        if cpu and "plant_steps_per_cpu_s" in a:
+            run_us = 1e6 * a.get("workers", 1) / a["plant_steps_per_cpu_s"]
+        elif not cpu and ("steps_per_s" in a or "plant_steps_per_s" in a):
+            run_us = 1e6 / a.get("steps_per_s", a.get("plant_steps_per_s"))
+        else:
+            continue
+        vals.append(run_us - d["us_per_plant_step"])
+    return statistics.median(vals) if vals else None
+
+
 def _print_median(med: dict, key: str) -> None:
     spread = med.get("all_" + key, [])
     extra = f"  (median of {', '.join(f'{x:,.0f}' for x in spread)})" if len(spread) > 1 else ""
@@ -808,30 +848,23 @@ def main() -> int:
 
     # ---- 1. single run and its peers ----------------------------------------------------
     print(
-        f"single simulation ({ts:g} s, every step logged) and the peers (MuJoCo Python loop, "
-        f"same URDF, same fuzzy scheduler; RTB manual loop, its own Puma560, fixed gains), "
+        f"single simulation ({ts:g} s, every step logged): the built-in fuzzy CTC (Euler and "
+        f"RK4), fixed gains, a user's numba law and a user's numpy torque(); the generated "
+        f"dynamics alone; the peers (MuJoCo Python loop, same URDF, same fuzzy scheduler; RTB "
+        f"manual loop, its own Puma560, fixed gains; a C loop of the fixed-gain step), "
         f"{rounds} interleaved rounds, each the best of {rep} runs, steps/s:"
     )
+
+    def single_case(kind: str, integrator: str = "euler"):
+        return lambda: _child("single", kind=kind, integrator=integrator, t_final=ts, repeats=rep)
+
     specs = [
-        (
-            "fuzzy",
-            lambda: _child("single", kind="fuzzy", integrator="euler", t_final=ts, repeats=rep),
-        ),
-        (
-            "fixed",
-            lambda: _child("single", kind="fixed", integrator="euler", t_final=ts, repeats=rep),
-        ),
-        (
-            "fuzzy_python",
-            lambda: _child(
-                "single",
-                kind="fuzzy",
-                integrator="euler",
-                t_final=ts,
-                repeats=rep,
-                engine="python",
-            ),
-        ),
+        ("fuzzy", single_case("fuzzy")),
+        ("fixed", single_case("fixed")),
+        ("fuzzy_rk4", single_case("fuzzy", "rk4")),
+        ("user_numba", single_case("user_numba")),
+        ("user_python", single_case("user")),
+        ("dynamics", lambda: _child("dynamics", B=1)),
         (
             "mujoco",
             lambda: _child("mujoco", gains="fuzzy", variant="step12", t_final=ts, repeats=rep),
@@ -849,10 +882,17 @@ def main() -> int:
         results.append(med)
         _print_median(med, "steps_per_s")
     ratios["fuzzy_over_fixed_time"] = _ratio(runs, "fuzzy", "fixed", "steps_per_s", invert=True)
+    ratios["rk4_over_euler_time"] = _ratio(runs, "fuzzy_rk4", "fuzzy", "steps_per_s", invert=True)
+    ratios["user_numba_over_fuzzy_time"] = _ratio(
+        runs, "user_numba", "fuzzy", "steps_per_s", invert=True
+    )
+    ratios["user_python_over_fuzzy_time"] = _ratio(
+        runs, "user_python", "fuzzy", "steps_per_s", invert=True
+    )
+    ratios["kernel_us_per_step_single"] = _kernel_us(runs, "fuzzy", "dynamics")
     ratios["fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_s")
     ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
-    ratios["compiled_vs_python"] = _ratio(runs, "fuzzy", "fuzzy_python", "steps_per_s")
     ratios["single_fixed_time_over_c"] = _ratio(runs, "fixed", "c_loop", "steps_per_s", invert=True)
     # the same on CPU time (less sensitive to other processes taking the cores)
     ratios["cpu_fuzzy_over_fixed_time"] = _ratio(
@@ -860,9 +900,6 @@ def main() -> int:
     )
     ratios["cpu_fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_cpu_s")
     ratios["cpu_fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_cpu_s")
-    rk4 = _child("single", kind="fuzzy", integrator="rk4", t_final=ts, repeats=1 if quick else 3)
-    results.append(rk4)
-    print(_line(rk4), flush=True)
     results.append(_peer(args.rtb_python, ts, 6))
     print(_line(results[-1]), flush=True)
     chk = _child("mujoco_check", t_final=ts)
@@ -894,17 +931,19 @@ def main() -> int:
 
     # ---- 2. 1000 distinct plants ----------------------------------------------------------
     print(
-        f"batch ({B} plants, distinct parameters, metrics only, workers auto; fuzzy Euler "
-        f"{t_batch:g} s, fixed/noise/user {t_var:g} s, RK4 {t_rk4:g} s), {batch_rounds} "
-        "interleaved rounds, plant-steps/s:"
+        f"batch ({B} plants, distinct parameters, metrics only, workers auto; fuzzy Euler and "
+        f"the user's numba law {t_batch:g} s, fixed/noise/user numpy {t_var:g} s, RK4 "
+        f"{t_rk4:g} s; the generated dynamics alone), {batch_rounds} interleaved rounds, "
+        "plant-steps/s:"
     )
     bspecs = [
         ("fuzzy", lambda: _child("batch", B=B, t_final=t_batch)),
-        ("fuzzy_python", lambda: _child("batch", B=B, t_final=t_batch, engine="python")),
         ("fixed", lambda: _child("batch", B=B, t_final=t_var, gains="fixed")),
         ("fuzzy_rk4", lambda: _child("batch", B=B, t_final=t_rk4, integrator="rk4")),
         ("fuzzy_noise", lambda: _child("batch", B=B, t_final=t_var, noise=True)),
-        ("user", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+        ("user_numba", lambda: _child("batch", B=B, t_final=t_batch, gains="user_numba")),
+        ("user_python", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+        ("dynamics", lambda: _child("dynamics", B=B)),
         ("rollout", lambda: _child("rollout", B=B, t_final=t_rk4)),
     ]
     bruns = _rounds(bspecs, batch_rounds, "plant_steps_per_s")
@@ -916,6 +955,16 @@ def main() -> int:
         bruns, "fuzzy", "fixed", "plant_steps_per_s", invert=True
     )
     ratios["batch_fuzzy_vs_rollout"] = _ratio(bruns, "fuzzy", "rollout", "plant_steps_per_s")
+    ratios["batch_user_numba_over_fuzzy_time"] = _ratio(
+        bruns, "user_numba", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["batch_user_python_over_fuzzy_time"] = _ratio(
+        bruns, "user_python", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["batch_rk4_over_euler_time"] = _ratio(
+        bruns, "fuzzy_rk4", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["kernel_us_per_plant_step_batch_cpu"] = _kernel_us(bruns, "fuzzy", "dynamics", cpu=True)
     logged = {}
     for log, check in (("q64", 4), ("float32", 0)):
         logged[log] = _child("batch", B=B, t_final=t_batch, log=log, check=check)
@@ -924,27 +973,37 @@ def main() -> int:
 
     # ---- 3. small batches, one process ---------------------------------------------------
     print(
-        f"small batches (fuzzy CTC, {t_small:g} s, metrics only, workers=1), {small_rounds} "
-        "interleaved rounds, plant-steps/s:"
+        f"small batches (fuzzy CTC, {t_small:g} s, metrics only, workers=1); at 192 rows also "
+        "fixed gains, the C loop, the generated dynamics alone, and the study's realistic loop "
+        "(sensor + stacked fuzzy family) beside the plain fuzzy batch under the same options "
+        f"(ZOH 1 kHz, torque_limit='urdf'), {small_rounds} interleaved rounds, plant-steps/s:"
     )
     sspecs = [
         (f"B={b}", lambda b=b: _child("batch", B=b, t_final=t_small, workers=1))
         for b in (24, 96, 192)
     ]
-    sspecs.append(("B=192 fixed", lambda: _child("batch", B=192, t_final=t_small, workers=1,
-                                                 gains="fixed")))  # fmt: skip
-    sspecs.append(("C loop B=192", lambda: _child("c_loop", B=192, t_final=t_small, log=False)))
-    sspecs.append(
+    sspecs += [
+        ("B=192 fixed", lambda: _child("batch", B=192, t_final=t_small, workers=1, gains="fixed")),
+        ("C loop B=192", lambda: _child("c_loop", B=192, t_final=t_small, log=False)),
+        ("dynamics B=192", lambda: _child("dynamics", B=192)),
+        ("B=192 study plain", lambda: _child("realistic", B=192, t_final=t_small, loop="plain")),
         (
-            "B=192 python",
-            lambda: _child("batch", B=192, t_final=t_small, workers=1, engine="python"),
-        )
-    )
+            "B=192 realistic",
+            lambda: _child("realistic", B=192, t_final=t_small, loop="realistic"),
+        ),
+    ]
     sruns = _rounds(sspecs, small_rounds, "plant_steps_per_s")
     small = {label: _median(x, "plant_steps_per_s") for label, x in sruns.items()}
     ratios["small_fixed_time_over_c"] = _ratio(
         sruns, "B=192 fixed", "C loop B=192", "plant_steps_per_s", invert=True
     )
+    ratios["realistic_vs_plain"] = _ratio(
+        sruns, "B=192 realistic", "B=192 study plain", "plant_steps_per_s"
+    )
+    ratios["realistic_vs_plain_default"] = _ratio(
+        sruns, "B=192 realistic", "B=192", "plant_steps_per_s"
+    )
+    ratios["kernel_us_per_plant_step_192"] = _kernel_us(sruns, "B=192", "dynamics B=192")
     for med in small.values():
         results.append(med)
         _print_median(med, "plant_steps_per_s")
@@ -975,21 +1034,26 @@ def main() -> int:
     results.append({"case": "ratios", **ratios})
 
     # ---- verdicts -------------------------------------------------------------------------
-    print(f"targets (issues 9, 19; load average now {os.getloadavg()[0]:.2f}):")
+    print(f"targets (issues 9, 18, 19; load average now {os.getloadavg()[0]:.2f}):")
 
     def verdict(label: str, value, target: float | None, fmt: str, higher: bool = True) -> None:
         if value is None:
-            print(f"  {label:<48} {'n/a':>12}")
+            print(f"  {label:<52} {'n/a':>12}")
             return
         if target is None:
-            print(f"  {label:<48} {fmt.format(value):>12}  reported")
+            print(f"  {label:<52} {fmt.format(value):>12}  reported")
             return
         ok = value >= target if higher else value <= target
         word = "PASS" if ok else ("below target" if higher else "above target")
         sign = ">=" if higher else "<="
-        print(f"  {label:<48} {fmt.format(value):>12}  target {sign} {fmt.format(target)}  {word}")
+        print(f"  {label:<52} {fmt.format(value):>12}  target {sign} {fmt.format(target)}  {word}")
 
-    sps, psps, n0 = "steps_per_s", "plant_steps_per_s", "{:,.0f}"
+    sps, psps, n0, u2 = "steps_per_s", "plant_steps_per_s", "{:,.0f}", "{:.2f}"
+
+    def us_of(med: dict) -> float | None:
+        rate = med.get(sps, med.get(psps))
+        return 1e6 / rate if rate else None
+
     verdict("single fuzzy CTC, Euler, steps/s", single["fuzzy"].get(sps), TARGET_SINGLE, n0)
     verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
     verdict("  C loop of the fixed-gain step, steps/s", single["c_loop"].get(sps), None, n0)
@@ -1000,8 +1064,14 @@ def main() -> int:
         "{:.2f}",
         higher=False,
     )
-    verdict("  single fuzzy, Python loop, steps/s", single["fuzzy_python"].get(sps), None, n0)
-    verdict("  compiled step / Python loop (x)", ratios["compiled_vs_python"], None, "{:.2f}")
+    verdict("  generated RNEA + ABA alone, us per step", us_of(single["dynamics"]), None, u2)
+    verdict(
+        "  kernel's own work, us per step (B = 1)",
+        ratios["kernel_us_per_step_single"],
+        TARGET_KERNEL_SINGLE,
+        u2,
+        higher=False,
+    )
     verdict(
         "  fuzzy time / fixed-gain time",
         ratios["fuzzy_over_fixed_time"],
@@ -1023,7 +1093,22 @@ def main() -> int:
     verdict("  RTB loop, steps/s", single["rtb"].get(sps), None, n0)
     verdict("  fuzzy / RTB loop (x)", ratios["fuzzy_vs_rtb"], TARGET_VS_RTB, "{:.1f}")
     verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_rtb"], None, "{:.1f}")
-    verdict("  single fuzzy RK4, steps/s", rk4.get(sps), None, n0)
+    verdict("  single fuzzy RK4, steps/s", single["fuzzy_rk4"].get(sps), None, n0)
+    verdict(
+        "  RK4 time / Euler time", ratios["rk4_over_euler_time"], TARGET_RK4, "{:.2f}",
+        higher=False,
+    )  # fmt: skip
+    verdict("  user's numba law, steps/s", single["user_numba"].get(sps), None, n0)
+    verdict(
+        "  numba law time / built-in fuzzy CTC time",
+        ratios["user_numba_over_fuzzy_time"],
+        TARGET_USER_LAW,
+        "{:.2f}",
+        higher=False,
+    )
+    verdict("  user's numpy torque() (callback), steps/s", single["user_python"].get(sps), None, n0)
+    verdict("  numpy torque() time / fuzzy CTC time", ratios["user_python_over_fuzzy_time"],
+            None, "{:.2f}")  # fmt: skip
     verdict(
         "MuJoCo vs simulate, max |q diff| (deg)",
         chk.get("step12", {}).get("max_diff_deg"),
@@ -1041,7 +1126,6 @@ def main() -> int:
     verdict(
         f"batch {B} plants, fuzzy Euler, plant-steps/s", batch["fuzzy"].get(psps), TARGET_BATCH, n0
     )
-    verdict("  the same, Python loop", batch["fuzzy_python"].get(psps), None, n0)
     verdict("  mujoco.rollout, 2 threads, open loop", batch["rollout"].get(psps), None, n0)
     verdict(
         "  fuzzy / mujoco.rollout (x)", ratios["batch_fuzzy_vs_rollout"], TARGET_VS_ROLLOUT,
@@ -1049,8 +1133,27 @@ def main() -> int:
     )  # fmt: skip
     verdict("  fixed gains", batch["fixed"].get(psps), None, n0)
     verdict("  fuzzy RK4", batch["fuzzy_rk4"].get(psps), None, n0)
+    verdict("  RK4 time / Euler time", ratios["batch_rk4_over_euler_time"], None, "{:.2f}")
     verdict("  fuzzy with measurement noise", batch["fuzzy_noise"].get(psps), None, n0)
-    verdict("  user's numpy controller (sliding-mode CTC)", batch["user"].get(psps), None, n0)
+    verdict("  user's numba law (sliding-mode CTC)", batch["user_numba"].get(psps), None, n0)
+    verdict(
+        "  numba law time / built-in fuzzy CTC time",
+        ratios["batch_user_numba_over_fuzzy_time"],
+        TARGET_USER_LAW,
+        "{:.2f}",
+        higher=False,
+    )
+    verdict("  user's numpy torque() (callback)", batch["user_python"].get(psps), None, n0)
+    verdict("  numpy torque() time / fuzzy CTC time", ratios["batch_user_python_over_fuzzy_time"],
+            None, "{:.2f}")  # fmt: skip
+    verdict("  generated RNEA + ABA alone, us per plant-step", us_of(batch["dynamics"]), None, u2)
+    verdict(
+        "  kernel's own work, us per plant-step (CPU)",
+        ratios["kernel_us_per_plant_step_batch_cpu"],
+        TARGET_KERNEL_BATCH,
+        u2,
+        higher=False,
+    )
     verdict(
         "  batch vs single: max |q - q_single| (rad)",
         logged["q64"].get("max_deviation_vs_single"),
@@ -1062,8 +1165,27 @@ def main() -> int:
         "  every signal logged, float32: peak MB", logged["float32"].get("peak_rss_mb"), None, n0
     )
     for label, med in small.items():
+        if label.startswith("dynamics"):
+            continue
         target = TARGET_SMALL if label == "B=192" else None
         verdict(f"small batch {label}, workers=1, plant-steps/s", med.get(psps), target, n0)
+    verdict("  B=192 generated RNEA + ABA alone, us/plant-step", us_of(small["dynamics B=192"]),
+            None, u2)  # fmt: skip
+    verdict(
+        "  B=192 kernel's own work, us per plant-step",
+        ratios["kernel_us_per_plant_step_192"],
+        TARGET_KERNEL_BATCH,
+        u2,
+        higher=False,
+    )
+    verdict(
+        "  realistic loop / plain fuzzy, same options (x)",
+        ratios["realistic_vs_plain"],
+        TARGET_REALISTIC,
+        "{:.2f}",
+    )
+    verdict("  realistic loop / plain fuzzy B=192 (x)", ratios["realistic_vs_plain_default"], None,
+            "{:.2f}")  # fmt: skip
     verdict(
         "  B=192 fixed-gain time / C loop time",
         ratios["small_fixed_time_over_c"],
