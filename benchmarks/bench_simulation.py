@@ -721,9 +721,13 @@ def _line(r: dict) -> str:
         ("log_mb", "log {:.0f} MB"),
         ("max_deviation_vs_single", "dev {:.1e}"),
         ("load_before", "load {:.2f}"),
+        ("workers", "workers {}"),
+        ("law", "law: {}"),
     ):
         if key in r:
             parts.append(fmt.format(r[key]))
+    if r.get("plant_dynamics") not in (None, "generated"):
+        parts.append(f"plant dynamics: {r['plant_dynamics']}")
     return "  ".join(parts)
 
 
@@ -1034,7 +1038,10 @@ def main() -> int:
     results.append({"case": "ratios", **ratios})
 
     # ---- verdicts -------------------------------------------------------------------------
-    print(f"targets (issues 9, 18, 19; load average now {os.getloadavg()[0]:.2f}):")
+    print(
+        f"targets (issues 9, 18, 19; load average now {os.getloadavg()[0]:.2f}; small batches "
+        "run workers=1):"
+    )
 
     def verdict(label: str, value, target: float | None, fmt: str, higher: bool = True) -> None:
         if value is None:
@@ -1168,7 +1175,7 @@ def main() -> int:
         if label.startswith("dynamics"):
             continue
         target = TARGET_SMALL if label == "B=192" else None
-        verdict(f"small batch {label}, workers=1, plant-steps/s", med.get(psps), target, n0)
+        verdict(f"small batch {label}, plant-steps/s", med.get(psps), target, n0)
     verdict("  B=192 generated RNEA + ABA alone, us/plant-step", us_of(small["dynamics B=192"]),
             None, u2)  # fmt: skip
     verdict(
