@@ -346,16 +346,16 @@ def _realistic(rounds: int, t_final: float) -> dict[str, Any]:
             controller=stacked, sensor=sensor
         ),
     }
-    for c in cases.values():  # warm up (compile) and check that both run compiled
+    for c in cases.values():  # warm up (compile) and check that both laws run compiled
         extra = {k: v for k, v in c.items() if k != "controller"}
         res = pf.simulate_batch(plants, c["controller"], "paper", 0.05, 1e-3, **extra, **kw)
-        c["engine"] = res.meta["engine"]
+        c["law"] = res.meta["law"]
     N = int(round(t_final / 1e-3))
     rates: dict[str, list[float]] = {label: [] for label in cases}
     load = os.getloadavg()[0]
     for r in range(rounds):
         for label, c in cases.items():
-            extra = {k: v for k, v in c.items() if k not in ("controller", "engine")}
+            extra = {k: v for k, v in c.items() if k not in ("controller", "law")}
             t0 = time.perf_counter()
             pf.simulate_batch(plants, c["controller"], "paper", t_final, 1e-3, **extra, **kw)
             rate = B * N / (time.perf_counter() - t0)
@@ -366,10 +366,10 @@ def _realistic(rounds: int, t_final: float) -> dict[str, Any]:
     print(f"\nrealistic loop vs plain fuzzy batch, {B} rows, workers=1, {t_final:g} s runs, "
           f"load {load:.2f} before, {os.getloadavg()[0]:.2f} after")  # fmt: skip
     for label, c in cases.items():
-        print(f"  {label:<52} {med[label]:>11,.0f} plant-steps/s  engine {c['engine']}")
+        print(f"  {label:<52} {med[label]:>11,.0f} plant-steps/s  law: {c['law']}")
     ratio = real_rate / plain_rate
     print(f"  ratio realistic / plain: {ratio:.2f}x (target >= 0.77x)")
-    return {"rates": med, "ratio": ratio, "engines": {k: c["engine"] for k, c in cases.items()}}
+    return {"rates": med, "ratio": ratio, "laws": {k: c["law"] for k, c in cases.items()}}
 
 
 def _med(runs: list[dict], key: str) -> float:
