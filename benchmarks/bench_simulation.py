@@ -1200,6 +1200,7 @@ def main() -> int:
         "{:.2f}",
         higher=False,
     )
+    results.append(build)
     if "error" in build:
         print(_line(build))
     else:
