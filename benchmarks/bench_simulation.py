@@ -1,7 +1,7 @@
 """Benchmark: single and batch Puma simulations, against MuJoCo and the Robotics Toolbox.
 
 Run: ``python benchmarks/bench_simulation.py [--rtb-python PATH] [--quick] [--json FILE]``
-(about 4-5 minutes on 2 cores; ``--quick`` about a minute). Peers, measured in the same run and
+(about 5-6 minutes on 2 cores; ``--quick`` a few minutes). Peers, measured in the same run and
 interleaved with our cases in rounds:
 
 - MuJoCo (``pip install mujoco`` into this venv, for the benchmark only): the same fuzzy CTC
@@ -18,18 +18,32 @@ share from every case), so figures are medians over interleaved rounds and ratio
 of per-round ratios. Beside each wall-clock rate, the "on-CPU" rate divides the same count
 by the CPU time of the run (per worker): what the run would do with its cores to itself.
 
-Cases (issue 9):
+Cases (issues 9, 18, 19). Every run goes through the one loop, the compiled kernel; each case
+records ``result.meta["law"]`` ("compiled" or "python callback") and
+``meta["plant_dynamics"]`` ("generated" or why not):
 
 1. single: fuzzy CTC on the Puma, 10 s, semi-implicit Euler at 1 kHz, every step logged
-   (``simulate``); the same with fixed gains; the MuJoCo and RTB loops; fuzzy RK4 reported.
+   (``simulate``); in the same rounds: the same with RK4 (RK4 time / Euler time), fixed
+   gains, a user's numba law (:class:`CompiledSlidingModeCTC`, the compiled sliding-mode CTC
+   of docs/controllers.md; its time / the built-in fuzzy CTC's), a user's numpy ``torque()``
+   (:class:`SlidingModeCTC`, run by the kernel as a Python callback; steps/s), the generated
+   RNEA + ABA alone from a numba loop (``dynamics``: the kernel's own work per step is the
+   fuzzy run's time per step minus this), the MuJoCo and RTB loops and a C loop of the
+   fixed-gain step (``_c_step_peer.c``). Then the MuJoCo agreement check and ``breakdown``
+   (what the numpy pieces of a Python ``torque()`` cost per call).
 2. batch: 1000 plants with distinct parameters (``PlantUncertainty``), fuzzy CTC, metrics
-   only (``log_every=0``), workers auto (2 here): 10 s with Euler; fixed gains, measurement
-   noise and a user's own numpy controller (:class:`SlidingModeCTC`, below) 5 s; RK4 2 s.
-   Plant-steps/s; wall time includes building the stacked models and forking.
-   Then q logged every step in float64 (compared with single simulations of 4 plants) and
-   every signal in float32 (peak memory).
+   only (``log_every=0``), workers auto (2 here): 10 s with Euler, and the user's numba law
+   10 s; fixed gains, measurement noise and the user's numpy ``torque()`` 5 s; RK4 2 s;
+   ``mujoco.rollout`` of 1000 models; the dynamics alone at 1000 rows (the kernel's own work
+   per plant-step on CPU time, per worker). Plant-steps/s; wall time includes building the
+   models and forking. Then q logged every step in float64 (compared with single
+   simulations of 4 plants) and every signal in float32 (peak memory).
 3. small batches as an optimiser runs them: 24, 96, 192 plants, one process (``workers=1``),
-   fuzzy CTC, 2 s, metrics only.
+   fuzzy CTC, 2 s, metrics only; at 192 rows fixed gains and the C loop, the dynamics alone
+   (the kernel's own work per plant-step), and the study's realistic loop (``pf.Sensor``:
+   2**18-count encoder, velocity by filtered differences, one-period delay, noise; the
+   tuner's fuzzy family as a ``StackedScheduler`` of per-row blocks) beside the plain fuzzy
+   batch under the same options (ZOH 1 kHz, ``torque_limit="urdf"``).
 4. engine: forward dynamics of 1000 distinct plants per step (BatchDynamics methods, and the
    naive per-sample ModelPool that is fast but wrong).
 """
@@ -46,12 +60,15 @@ import sys
 import time
 
 import numpy as np
+from numba import njit
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 import puma_fuzzy as pf  # noqa: E402
+from puma_fuzzy.model import native  # noqa: E402
+from puma_fuzzy.sim import stages  # noqa: E402
 
 TARGET_SINGLE = 700_000  # steps/s (issue 19)
 TARGET_RATIO_FIXED = 1.3  # fuzzy time within 1.3x of fixed-gain time
@@ -61,6 +78,11 @@ TARGET_BATCH = 2_500_000  # plant-steps/s, 1000 plants, 2 cores (issue 19)
 TARGET_VS_ROLLOUT = 2.5  # x mujoco.rollout of the same 1000 models, 2 threads (issue 19)
 TARGET_SMALL = 1_500_000  # plant-steps/s, 192 rows, one process (issue 19)
 TARGET_VS_C = 1.3  # our time within 1.3x of a C loop of the same step (issue 19)
+TARGET_USER_LAW = 1.2  # a user's numba law: time within 1.2x of the built-in fuzzy CTC (issue 18)
+TARGET_RK4 = 4.5  # RK4 time at most 4.5x Euler's (issue 18)
+TARGET_REALISTIC = 0.77  # x the plain fuzzy batch, 192 rows, one process (issue 18)
+TARGET_KERNEL_SINGLE = 1.0  # us per step besides RNEA + ABA, B = 1 (issue 18)
+TARGET_KERNEL_BATCH = 0.3  # us per plant-step besides RNEA + ABA, batches (issue 18)
 TARGET_EQUAL = 1e-12  # rad, batch vs single
 TARGET_MUJOCO_DEG = 1e-3  # deg, MuJoCo vs simulate
 
@@ -73,7 +95,9 @@ class SlidingModeCTC(pf.Controller):
         \tau = \hat M(q)\big(\ddot q_d + \lambda\dot e + k\,\mathrm{sat}(s/\phi)\big)
         + \hat C\dot q + \hat G + \hat F(\dot q)
 
-    ``self.model`` is the controller's model of each row, bound by the simulator.
+    Only ``torque()`` is written, so the kernel calls it back in Python every control update
+    (``result.meta["law"] == "python callback"``). ``self.model`` is the controller's model
+    of each row, bound by the simulator.
     """
 
     def __init__(self, robot, lam=20.0, k=50.0, phi=0.1):
@@ -88,6 +112,41 @@ class SlidingModeCTC(pf.Controller):
         s = ed + self.lam * e
         a = a_d + self.lam * ed + self.k * np.clip(s / self.phi, -1.0, 1.0)
         return self.model.inverse_dynamics(q, v, a)
+
+
+@pf.law_stage
+def sliding_mode_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # noqa: E741 - stage signature
+    """a = a_d + lam e' + k tanh(s / phi), s = e' + lam e; tau = M a + C v + G + F(v).
+
+    The compiled sliding-mode CTC of docs/controllers.md ("A law at compiled speed"), defined
+    in this file so that numba caches it on disk.
+    """
+    B, n = q.shape
+    lam, phi, rows = F[0], F[1], I[0]  # F = lam, phi, k (rows x n); rows = 1 or B
+    a = np.empty_like(q)
+    for b in range(B):
+        r = 0 if rows == 1 else b
+        for j in range(n):
+            e, ed = qd[b, j] - q[b, j], vd[b, j] - v[b, j]
+            a[b, j] = ad[b, j] + lam * ed + F[2 + r * n + j] * np.tanh((ed + lam * e) / phi)
+    status = stages.inverse_dynamics(dyn, q, v, a, tau)
+    return status if status != stages.OK else stages.add_friction(dyn, v, tau)
+
+
+class CompiledSlidingModeCTC(pf.Controller):
+    """A user's law at compiled speed: :func:`sliding_mode_law` as the kernel's law stage."""
+
+    row_parameters = ("k",)
+
+    def __init__(self, robot, lam=20.0, k=60.0, phi=0.05, **kwargs):
+        super().__init__(robot, name="sliding-mode CTC (numba law)", **kwargs)
+        self.lam, self.phi = float(lam), float(phi)  # 1/s, rad/s
+        self.k = np.asarray(k, dtype=float) * np.ones(self.n_joints)  # rad/s^2
+
+    def law_stage(self, n_rows):  # noqa: D102 - documented in the class
+        k = self.k.reshape(-1, self.n_joints)
+        F = np.concatenate([[self.lam, self.phi], k.ravel()])
+        return pf.LawStage(sliding_mode_law, F=F, I=np.array([k.shape[0]]))
 
 
 def _peak_mb() -> float:
@@ -123,16 +182,17 @@ def _controller(robot, gains: str):
         return pf.classical_ctc(robot)
     if gains == "user":
         return SlidingModeCTC(robot)
-    raise ValueError(f"gains must be fuzzy, fixed or user; got {gains!r}")
+    if gains == "user_numba":
+        return CompiledSlidingModeCTC(robot)
+    raise ValueError(f"gains must be fuzzy, fixed, user or user_numba; got {gains!r}")
 
 
 # ---------------------------------------------------------------------------- cases (in a child)
-def case_single(
-    kind: str, integrator: str, t_final: float, repeats: int, engine: str = "auto"
-) -> dict:
+def case_single(kind: str, integrator: str, t_final: float, repeats: int) -> dict:
+    """One ``simulate`` of the Puma, every step logged; the best of ``repeats`` runs."""
     robot = pf.load_puma()
     ctrl = _controller(robot, kind)
-    opts = dict(integrator=integrator, progress=False, engine=engine)
+    opts = dict(integrator=integrator, progress=False)
     pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, **opts)  # warm
     times = []
     for _ in range(repeats):
@@ -142,8 +202,9 @@ def case_single(
     steps = r.n_samples - 1
     wall, cpu = min(times)
     return {
-        "case": f"single_{kind}_{integrator}" + ("" if engine == "auto" else f"_{engine}"),
-        "engine": r.meta.get("engine"),
+        "case": f"single_{kind}_{integrator}",
+        "law": r.meta.get("law"),
+        "plant_dynamics": r.meta.get("plant_dynamics"),
         "steps": steps,
         "wall_s": wall,
         "steps_per_s": steps / wall,
@@ -204,11 +265,11 @@ def case_profile(t_final: float) -> dict:
 
 
 def case_breakdown(t_final: float, reps: int = 20000) -> dict:
-    """Microseconds per call of what one step of the single fuzzy run calls (B = 1 arrays).
+    """Microseconds per call of the numpy pieces a Python ``torque()`` calls (B = 1 arrays).
 
-    The step itself is the wall time of ``simulate`` over its steps, in the Python loop and in
-    the compiled step; what the Python loop spends besides the controller and the plant is
-    logging, the Euler update, the divergence check, the chunked metrics.
+    What a controller that only writes ``torque()`` pays per control update in its callback
+    (the controller's model, the scheduler, one numpy operation), beside the whole step of the
+    single fuzzy run and the generated RNEA + ABA from compiled code (:func:`case_dynamics`).
     """
     import pinocchio as pin
 
@@ -229,6 +290,7 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         "scheduler.gains(e, edot)": lambda: sched.gains(e, ed),
         "fuzzy CTC: controller.command": lambda: fuzzy.command(0.0, q, v, qd, vd, ad),
         "fixed CTC: controller.command": lambda: fixed.command(0.0, q, v, qd, vd, ad),
+        "model.inverse_dynamics (RNEA + friction)": lambda: model.inverse_dynamics(q, v, ad),
         "plant: forward_dynamics (aba + friction)": lambda: model.forward_dynamics(q, v, tau),
         "friction F(v)": lambda: model.friction(v),
         "one numpy op on (1, 3), q + dt * v": lambda: q + 1e-3 * v,
@@ -238,45 +300,66 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
         fn()
         best = min(timeit_once(fn, reps) for _ in range(5))
         out["us"][name] = best * 1e6
-    from puma_fuzzy.model import native
-
-    if native.available():  # the two Pinocchio calls of a step from compiled code
-        from numba import njit
-
-        from puma_fuzzy.sim.compiled_step import _native_rows
-
-        @njit
-        def native_loop(N, fns, h, q, v, a, t, out):
-            for _ in range(N):
-                _native_rows(fns[0], h, q, v, a, t, False, 0)
-                _native_rows(fns[1], h, q, v, t, out, True, 0)
-
-        rows = RobotDynamics.shared(robot, convention="local").native_rows()
-        fns = np.array([rows.rnea_fn, rows.aba_fn], dtype=np.int64)
-        t_, o_ = np.empty((1, 3)), np.empty((1, 3))
-        native_loop(10, fns, rows.handles, q, v, ad, t_, o_)
-        best = 1e9
-        for _ in range(5):
-            t0 = time.perf_counter()
-            native_loop(reps * 5, fns, rows.handles, q, v, ad, t_, o_)
-            best = min(best, (time.perf_counter() - t0) / (reps * 5))
-        out["us"]["rnea + aba from compiled code (generated dynamics)"] = best * 1e6
+    dyn = case_dynamics(1)
+    if "us_per_plant_step" in dyn:
+        out["us"]["generated rnea + aba from compiled code"] = dyn["us_per_plant_step"]
     ctrl = pf.fuzzy_ctc(robot)
-    for engine in ("python", "compiled"):
-        pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False, engine=engine)
-        walls = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False, engine=engine)
-            walls.append(time.perf_counter() - t0)
-        out["us"][f"whole step of simulate, {engine} loop"] = min(walls) / (r.n_samples - 1) * 1e6
-    us = out["us"]
-    rest = (
-        us["whole step of simulate, python loop"]
-        - us["fuzzy CTC: controller.command"]
-        - us["plant: forward_dynamics (aba + friction)"]
-    )
-    out["us"]["python loop: rest (log, Euler, checks, metrics)"] = rest
+    pf.simulate(robot, ctrl, "paper", 0.2, 1e-3, progress=False)
+    walls = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        r = pf.simulate(robot, ctrl, "paper", t_final, 1e-3, progress=False)
+        walls.append(time.perf_counter() - t0)
+    out["us"]["whole step of simulate, fuzzy CTC"] = min(walls) / (r.n_samples - 1) * 1e6
+    return out
+
+
+@njit(cache=True)
+def _dynamics_loop(N, fns, hc, hp, world, q, v, a, tau, ddq):  # pragma: no cover - compiled
+    """N steps of the dynamics of a step: RNEA on the controller's model, ABA on each plant."""
+    B, n = q.shape
+    shared = hp.shape[0] == 1
+    off = n * 8
+    for _ in range(N):
+        for b in range(B):
+            o = b * off
+            native.call_rnea(fns[0], hc[0], q.ctypes.data + o, v.ctypes.data + o,
+                             a.ctypes.data + o, tau.ctypes.data + o)  # fmt: skip
+            native.call_aba(fns[1], hp[0] if shared else hp[b], q.ctypes.data + o,
+                            v.ctypes.data + o, tau.ctypes.data + o, ddq.ctypes.data + o,
+                            world)  # fmt: skip
+
+
+def case_dynamics(B: int, reps: int = 5) -> dict:
+    """Microseconds per plant-step of the generated RNEA + ABA alone, from compiled code.
+
+    What one step of ``simulate_batch`` (fuzzy CTC, the plants of :func:`_plants`) spends in
+    the dynamics: the controller's RNEA on the nominal model and each plant's ABA, called
+    through ``puma_fuzzy.model.native`` from a numba loop over B rows, as the kernel calls
+    them. The kernel's own work per plant-step is a run's time per plant-step minus this.
+    """
+    from puma_fuzzy.model.dynamics import RobotDynamics
+
+    nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
+    ctrl_rows = RobotDynamics.shared(nominal).native_rows()
+    plant_rows = RobotDynamics.per_row(plants).native_rows()
+    if isinstance(ctrl_rows, str) or isinstance(plant_rows, str):
+        return {"case": f"dynamics_B{B}", "error": f"no generated dynamics: {native.status()}"}
+    fns = np.array([ctrl_rows.rnea_fn, plant_rows.aba_fn], dtype=np.int64)
+    rng = np.random.default_rng(2)
+    q, v, a = (rng.uniform(-0.5, 0.5, (B, 3)) for _ in range(3))
+    tau, ddq = np.empty((B, 3)), np.empty((B, 3))
+    args = (fns, ctrl_rows.handles, plant_rows.handles, plant_rows.world, q, v, a, tau, ddq)
+    _dynamics_loop(2, *args)
+    N = max(200, 200_000 // B)
+    best = 1e9
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _dynamics_loop(N, *args)
+        best = min(best, (time.perf_counter() - t0) / (N * B))
+    out = {"case": f"dynamics_B{B}", "plants": B, "us_per_plant_step": best * 1e6}
+    out["steps_per_s" if B == 1 else "plant_steps_per_s"] = 1.0 / best
+    out["wall_s"] = best * N * B
     return out
 
 
@@ -288,8 +371,6 @@ def case_c_loop(B: int, t_final: float, log: bool) -> dict:
     joint angles are checked against ``simulate_batch``'s.
     """
     import tempfile
-
-    from puma_fuzzy.model import native
 
     nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
     dyn = native.dynamics_for(nominal.model)
@@ -371,8 +452,6 @@ def case_rollout(B: int, t_final: float, threads: int = 2) -> dict:
 def case_build(tmp_cache: str) -> dict:
     """Seconds to build the generator and the Puma's library in an empty cache; load time."""
     os.environ["PUMA_FUZZY_CACHE_DIR"] = tmp_cache
-    from puma_fuzzy.model import native
-
     robot = pf.load_puma()
     t0 = time.perf_counter()
     native.build_generator()
@@ -408,7 +487,6 @@ def case_batch(
     integrator: str = "euler",
     noise: bool = False,
     workers: int | None = None,
-    engine: str = "auto",
 ) -> dict:
     nominal, plants = _plants(B)
     ctrl = _controller(nominal, gains)
@@ -419,7 +497,7 @@ def case_batch(
     }[log]
     if noise:
         kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
-    opts = dict(integrator=integrator, progress=False, workers=workers, engine=engine)
+    opts = dict(integrator=integrator, progress=False, workers=workers)
     pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
     t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
@@ -427,7 +505,6 @@ def case_batch(
     steps = res.n_steps
     name = f"batch{B}_{gains}" + ("" if integrator == "euler" else f"_{integrator}")
     name += ("_noise" if noise else "") + f"_{log}" + ("" if workers is None else f"_w{workers}")
-    name += "" if engine == "auto" else f"_{engine}"
     out = {
         "case": name,
         "plants": B,
@@ -439,7 +516,8 @@ def case_batch(
         "log_mb": res.memory_bytes() / 1e6,
         "workers": res.meta["workers"],
         "method": res.meta["method"],
-        "engine": res.meta.get("engine"),
+        "law": res.meta.get("law"),
+        "plant_dynamics": res.meta.get("plant_dynamics"),
         "diverged": int(np.count_nonzero(res.diverged)),
         "median_rms_error_deg": float(np.degrees(np.median(res.metrics["rms_error"]))),
     }
@@ -460,6 +538,75 @@ def case_batch(
         out["max_deviation_vs_single"] = worst
     out["peak_rss_mb"] = _peak_mb()
     return out
+
+
+def case_realistic(B: int, t_final: float, loop: str) -> dict:
+    """The study's realistic loop, or the plain fuzzy batch under the same options, B rows.
+
+    ``loop="realistic"``: the study's sensor (``pf.Sensor``: encoder of 2**18 counts per
+    revolution, velocity by filtered differences at 200 Hz, one-period delay, std_q = 2e-5 rad
+    of noise; ``studies.study.STANDARD``) and B candidates of the tuner's fuzzy family with the
+    peak on its 0.1 grid, sorted as ``tune`` sorts them: a ``StackedScheduler`` of per-row fuzzy
+    blocks (``FuzzyFamily.build``). ``loop="plain"``: one shared ``fuzzy_ctc``, no sensor.
+    Both: the plants of :func:`_plants`, ZOH at 1 kHz, ``torque_limit="urdf"``, random starts
+    within 9 deg, metrics only, one process (``workers=1``), as the tuner runs them.
+    """
+    import math
+
+    from puma_fuzzy.studies import study
+    from puma_fuzzy.studies.families import FuzzyFamily, Param
+
+    nominal, plants = _plants(B)
+    n = int(nominal.nv)
+    rng = np.random.default_rng(7)
+    q0 = np.deg2rad(rng.uniform(-9.0, 9.0, (B, n)))
+    opts = dict(torque_limit="urdf")
+    kw = dict(q0=q0, log_every=0, workers=1, progress=False, control="zoh", control_dt=1e-3)
+    if loop == "plain":
+        ctrl = pf.fuzzy_ctc(nominal, **opts)
+    elif loop == "realistic":
+        s = study.STANDARD
+        kw["sensor"] = pf.Sensor(
+            counts_per_rev=s.counts_per_rev, velocity="difference",
+            velocity_cutoff=s.velocity_cutoff, delay=s.delay,
+            noise=pf.MeasurementNoise(std_q=s.std_q, seed=1),
+        )  # fmt: skip
+        kp = Param(50.0, 5000.0, log=True, per_joint=True)
+        fam = FuzzyFamily(Kp_min=kp, Kv_min=Param(5.0, 200.0, log=True, per_joint=True))
+        params = {}
+        for name, p in fam.space.items():  # B random candidates, as bench_tune draws them
+            shape = (B, n) if p.per_joint else (B, 1)
+            if p.step is not None:
+                m = int(math.floor((p.high - p.low) / p.step + 1e-9))
+                x = p.low + p.step * rng.integers(0, m + 1, size=shape)
+            elif p.log:
+                x = np.exp(rng.uniform(math.log(p.low), math.log(p.high), size=shape))
+            else:
+                x = rng.uniform(p.low, p.high, size=shape)
+            params[name] = np.broadcast_to(x, (B, n)).copy()
+        order = np.argsort(fam.group_key(fam.complete(params, B, n)), kind="stable")
+        params = {k: v[order] for k, v in params.items()}
+        ctrl = fam.build(nominal, fam.complete(params, B, n), **opts)
+    else:
+        raise ValueError(f"loop must be plain or realistic; got {loop!r}")
+    pf.simulate_batch(plants, ctrl, "paper", 0.05, 1e-3, **kw)  # warm up
+    t0, c0 = time.perf_counter(), _cpu()
+    res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **kw)
+    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    return {
+        "case": f"batch{B}_{loop}_w1",
+        "plants": B,
+        "steps": res.n_steps,
+        "wall_s": wall,
+        "plant_steps_per_s": B * res.n_steps / wall,
+        "plant_steps_per_cpu_s": B * res.n_steps / cpu,
+        "law": res.meta.get("law"),
+        "plant_dynamics": res.meta.get("plant_dynamics"),
+        "controller": type(ctrl).__name__,
+        "scheduler": type(getattr(ctrl, "scheduler", None)).__name__,
+        "diverged": int(np.count_nonzero(res.diverged)),
+        "peak_rss_mb": _peak_mb(),
+    }
 
 
 def case_engine(B: int) -> dict:
@@ -515,6 +662,8 @@ CASES = {
     "profile": case_profile,
     "breakdown": case_breakdown,
     "batch": case_batch,
+    "realistic": case_realistic,
+    "dynamics": case_dynamics,
     "engine": case_engine,
     "c_loop": case_c_loop,
     "rollout": case_rollout,
@@ -572,9 +721,13 @@ def _line(r: dict) -> str:
         ("log_mb", "log {:.0f} MB"),
         ("max_deviation_vs_single", "dev {:.1e}"),
         ("load_before", "load {:.2f}"),
+        ("workers", "workers {}"),
+        ("law", "law: {}"),
     ):
         if key in r:
             parts.append(fmt.format(r[key]))
+    if r.get("plant_dynamics") not in (None, "generated"):
+        parts.append(f"plant dynamics: {r['plant_dynamics']}")
     return "  ".join(parts)
 
 
@@ -625,6 +778,27 @@ def _ratio(runs: dict, num: str, den: str, key: str, invert: bool = False) -> fl
     return statistics.median(vals) if vals else None
 
 
+def _kernel_us(runs: dict, case: str, dyn: str, cpu: bool = False) -> float | None:
+    """Median over rounds of the kernel's own us per plant-step: the run's minus the dynamics'.
+
+    The run's time per plant-step is its wall time over its plant-steps (B = 1 or one process),
+    or with ``cpu`` its CPU time over them (forked workers: per worker); ``dyn`` is the same
+    round's :func:`case_dynamics` (the generated RNEA + ABA alone).
+    """
+    vals = []
+    for a, d in zip(runs.get(case, []), runs.get(dyn, []), strict=False):
+        if "us_per_plant_step" not in d:
+            continue
+        if cpu and "plant_steps_per_cpu_s" in a:
+            run_us = 1e6 * a.get("workers", 1) / a["plant_steps_per_cpu_s"]
+        elif not cpu and ("steps_per_s" in a or "plant_steps_per_s" in a):
+            run_us = 1e6 / a.get("steps_per_s", a.get("plant_steps_per_s"))
+        else:
+            continue
+        vals.append(run_us - d["us_per_plant_step"])
+    return statistics.median(vals) if vals else None
+
+
 def _print_median(med: dict, key: str) -> None:
     spread = med.get("all_" + key, [])
     extra = f"  (median of {', '.join(f'{x:,.0f}' for x in spread)})" if len(spread) > 1 else ""
@@ -650,8 +824,6 @@ def main() -> int:
 
     quick = args.quick
     import tempfile
-
-    from puma_fuzzy.model import native
 
     with tempfile.TemporaryDirectory() as tmp:  # the first-use cost, in an empty cache
         build = _child("build", tmp_cache=tmp)
@@ -680,30 +852,23 @@ def main() -> int:
 
     # ---- 1. single run and its peers ----------------------------------------------------
     print(
-        f"single simulation ({ts:g} s, every step logged) and the peers (MuJoCo Python loop, "
-        f"same URDF, same fuzzy scheduler; RTB manual loop, its own Puma560, fixed gains), "
+        f"single simulation ({ts:g} s, every step logged): the built-in fuzzy CTC (Euler and "
+        f"RK4), fixed gains, a user's numba law and a user's numpy torque(); the generated "
+        f"dynamics alone; the peers (MuJoCo Python loop, same URDF, same fuzzy scheduler; RTB "
+        f"manual loop, its own Puma560, fixed gains; a C loop of the fixed-gain step), "
         f"{rounds} interleaved rounds, each the best of {rep} runs, steps/s:"
     )
+
+    def single_case(kind: str, integrator: str = "euler"):
+        return lambda: _child("single", kind=kind, integrator=integrator, t_final=ts, repeats=rep)
+
     specs = [
-        (
-            "fuzzy",
-            lambda: _child("single", kind="fuzzy", integrator="euler", t_final=ts, repeats=rep),
-        ),
-        (
-            "fixed",
-            lambda: _child("single", kind="fixed", integrator="euler", t_final=ts, repeats=rep),
-        ),
-        (
-            "fuzzy_python",
-            lambda: _child(
-                "single",
-                kind="fuzzy",
-                integrator="euler",
-                t_final=ts,
-                repeats=rep,
-                engine="python",
-            ),
-        ),
+        ("fuzzy", single_case("fuzzy")),
+        ("fixed", single_case("fixed")),
+        ("fuzzy_rk4", single_case("fuzzy", "rk4")),
+        ("user_numba", single_case("user_numba")),
+        ("user_python", single_case("user")),
+        ("dynamics", lambda: _child("dynamics", B=1)),
         (
             "mujoco",
             lambda: _child("mujoco", gains="fuzzy", variant="step12", t_final=ts, repeats=rep),
@@ -721,10 +886,17 @@ def main() -> int:
         results.append(med)
         _print_median(med, "steps_per_s")
     ratios["fuzzy_over_fixed_time"] = _ratio(runs, "fuzzy", "fixed", "steps_per_s", invert=True)
+    ratios["rk4_over_euler_time"] = _ratio(runs, "fuzzy_rk4", "fuzzy", "steps_per_s", invert=True)
+    ratios["user_numba_over_fuzzy_time"] = _ratio(
+        runs, "user_numba", "fuzzy", "steps_per_s", invert=True
+    )
+    ratios["user_python_over_fuzzy_time"] = _ratio(
+        runs, "user_python", "fuzzy", "steps_per_s", invert=True
+    )
+    ratios["kernel_us_per_step_single"] = _kernel_us(runs, "fuzzy", "dynamics")
     ratios["fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_s")
     ratios["fuzzy_vs_mujoco_inverse"] = _ratio(runs, "fuzzy", "mujoco_inv", "steps_per_s")
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
-    ratios["compiled_vs_python"] = _ratio(runs, "fuzzy", "fuzzy_python", "steps_per_s")
     ratios["single_fixed_time_over_c"] = _ratio(runs, "fixed", "c_loop", "steps_per_s", invert=True)
     # the same on CPU time (less sensitive to other processes taking the cores)
     ratios["cpu_fuzzy_over_fixed_time"] = _ratio(
@@ -732,9 +904,6 @@ def main() -> int:
     )
     ratios["cpu_fuzzy_vs_mujoco"] = _ratio(runs, "fuzzy", "mujoco", "steps_per_cpu_s")
     ratios["cpu_fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_cpu_s")
-    rk4 = _child("single", kind="fuzzy", integrator="rk4", t_final=ts, repeats=1 if quick else 3)
-    results.append(rk4)
-    print(_line(rk4), flush=True)
     results.append(_peer(args.rtb_python, ts, 6))
     print(_line(results[-1]), flush=True)
     chk = _child("mujoco_check", t_final=ts)
@@ -766,17 +935,19 @@ def main() -> int:
 
     # ---- 2. 1000 distinct plants ----------------------------------------------------------
     print(
-        f"batch ({B} plants, distinct parameters, metrics only, workers auto; fuzzy Euler "
-        f"{t_batch:g} s, fixed/noise/user {t_var:g} s, RK4 {t_rk4:g} s), {batch_rounds} "
-        "interleaved rounds, plant-steps/s:"
+        f"batch ({B} plants, distinct parameters, metrics only, workers auto; fuzzy Euler and "
+        f"the user's numba law {t_batch:g} s, fixed/noise/user numpy {t_var:g} s, RK4 "
+        f"{t_rk4:g} s; the generated dynamics alone), {batch_rounds} interleaved rounds, "
+        "plant-steps/s:"
     )
     bspecs = [
         ("fuzzy", lambda: _child("batch", B=B, t_final=t_batch)),
-        ("fuzzy_python", lambda: _child("batch", B=B, t_final=t_batch, engine="python")),
         ("fixed", lambda: _child("batch", B=B, t_final=t_var, gains="fixed")),
         ("fuzzy_rk4", lambda: _child("batch", B=B, t_final=t_rk4, integrator="rk4")),
         ("fuzzy_noise", lambda: _child("batch", B=B, t_final=t_var, noise=True)),
-        ("user", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+        ("user_numba", lambda: _child("batch", B=B, t_final=t_batch, gains="user_numba")),
+        ("user_python", lambda: _child("batch", B=B, t_final=t_var, gains="user")),
+        ("dynamics", lambda: _child("dynamics", B=B)),
         ("rollout", lambda: _child("rollout", B=B, t_final=t_rk4)),
     ]
     bruns = _rounds(bspecs, batch_rounds, "plant_steps_per_s")
@@ -788,6 +959,16 @@ def main() -> int:
         bruns, "fuzzy", "fixed", "plant_steps_per_s", invert=True
     )
     ratios["batch_fuzzy_vs_rollout"] = _ratio(bruns, "fuzzy", "rollout", "plant_steps_per_s")
+    ratios["batch_user_numba_over_fuzzy_time"] = _ratio(
+        bruns, "user_numba", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["batch_user_python_over_fuzzy_time"] = _ratio(
+        bruns, "user_python", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["batch_rk4_over_euler_time"] = _ratio(
+        bruns, "fuzzy_rk4", "fuzzy", "plant_steps_per_s", invert=True
+    )
+    ratios["kernel_us_per_plant_step_batch_cpu"] = _kernel_us(bruns, "fuzzy", "dynamics", cpu=True)
     logged = {}
     for log, check in (("q64", 4), ("float32", 0)):
         logged[log] = _child("batch", B=B, t_final=t_batch, log=log, check=check)
@@ -796,27 +977,37 @@ def main() -> int:
 
     # ---- 3. small batches, one process ---------------------------------------------------
     print(
-        f"small batches (fuzzy CTC, {t_small:g} s, metrics only, workers=1), {small_rounds} "
-        "interleaved rounds, plant-steps/s:"
+        f"small batches (fuzzy CTC, {t_small:g} s, metrics only, workers=1); at 192 rows also "
+        "fixed gains, the C loop, the generated dynamics alone, and the study's realistic loop "
+        "(sensor + stacked fuzzy family) beside the plain fuzzy batch under the same options "
+        f"(ZOH 1 kHz, torque_limit='urdf'), {small_rounds} interleaved rounds, plant-steps/s:"
     )
     sspecs = [
         (f"B={b}", lambda b=b: _child("batch", B=b, t_final=t_small, workers=1))
         for b in (24, 96, 192)
     ]
-    sspecs.append(("B=192 fixed", lambda: _child("batch", B=192, t_final=t_small, workers=1,
-                                                 gains="fixed")))  # fmt: skip
-    sspecs.append(("C loop B=192", lambda: _child("c_loop", B=192, t_final=t_small, log=False)))
-    sspecs.append(
+    sspecs += [
+        ("B=192 fixed", lambda: _child("batch", B=192, t_final=t_small, workers=1, gains="fixed")),
+        ("C loop B=192", lambda: _child("c_loop", B=192, t_final=t_small, log=False)),
+        ("dynamics B=192", lambda: _child("dynamics", B=192)),
+        ("B=192 study plain", lambda: _child("realistic", B=192, t_final=t_small, loop="plain")),
         (
-            "B=192 python",
-            lambda: _child("batch", B=192, t_final=t_small, workers=1, engine="python"),
-        )
-    )
+            "B=192 realistic",
+            lambda: _child("realistic", B=192, t_final=t_small, loop="realistic"),
+        ),
+    ]
     sruns = _rounds(sspecs, small_rounds, "plant_steps_per_s")
     small = {label: _median(x, "plant_steps_per_s") for label, x in sruns.items()}
     ratios["small_fixed_time_over_c"] = _ratio(
         sruns, "B=192 fixed", "C loop B=192", "plant_steps_per_s", invert=True
     )
+    ratios["realistic_vs_plain"] = _ratio(
+        sruns, "B=192 realistic", "B=192 study plain", "plant_steps_per_s"
+    )
+    ratios["realistic_vs_plain_default"] = _ratio(
+        sruns, "B=192 realistic", "B=192", "plant_steps_per_s"
+    )
+    ratios["kernel_us_per_plant_step_192"] = _kernel_us(sruns, "B=192", "dynamics B=192")
     for med in small.values():
         results.append(med)
         _print_median(med, "plant_steps_per_s")
@@ -847,21 +1038,29 @@ def main() -> int:
     results.append({"case": "ratios", **ratios})
 
     # ---- verdicts -------------------------------------------------------------------------
-    print(f"targets (issues 9, 19; load average now {os.getloadavg()[0]:.2f}):")
+    print(
+        f"targets (issues 9, 18, 19; load average now {os.getloadavg()[0]:.2f}; small batches "
+        "run workers=1):"
+    )
 
     def verdict(label: str, value, target: float | None, fmt: str, higher: bool = True) -> None:
         if value is None:
-            print(f"  {label:<48} {'n/a':>12}")
+            print(f"  {label:<52} {'n/a':>12}")
             return
         if target is None:
-            print(f"  {label:<48} {fmt.format(value):>12}  reported")
+            print(f"  {label:<52} {fmt.format(value):>12}  reported")
             return
         ok = value >= target if higher else value <= target
         word = "PASS" if ok else ("below target" if higher else "above target")
         sign = ">=" if higher else "<="
-        print(f"  {label:<48} {fmt.format(value):>12}  target {sign} {fmt.format(target)}  {word}")
+        print(f"  {label:<52} {fmt.format(value):>12}  target {sign} {fmt.format(target)}  {word}")
 
-    sps, psps, n0 = "steps_per_s", "plant_steps_per_s", "{:,.0f}"
+    sps, psps, n0, u2 = "steps_per_s", "plant_steps_per_s", "{:,.0f}", "{:.2f}"
+
+    def us_of(med: dict) -> float | None:
+        rate = med.get(sps, med.get(psps))
+        return 1e6 / rate if rate else None
+
     verdict("single fuzzy CTC, Euler, steps/s", single["fuzzy"].get(sps), TARGET_SINGLE, n0)
     verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
     verdict("  C loop of the fixed-gain step, steps/s", single["c_loop"].get(sps), None, n0)
@@ -872,8 +1071,14 @@ def main() -> int:
         "{:.2f}",
         higher=False,
     )
-    verdict("  single fuzzy, Python loop, steps/s", single["fuzzy_python"].get(sps), None, n0)
-    verdict("  compiled step / Python loop (x)", ratios["compiled_vs_python"], None, "{:.2f}")
+    verdict("  generated RNEA + ABA alone, us per step", us_of(single["dynamics"]), None, u2)
+    verdict(
+        "  kernel's own work, us per step (B = 1)",
+        ratios["kernel_us_per_step_single"],
+        TARGET_KERNEL_SINGLE,
+        u2,
+        higher=False,
+    )
     verdict(
         "  fuzzy time / fixed-gain time",
         ratios["fuzzy_over_fixed_time"],
@@ -895,7 +1100,22 @@ def main() -> int:
     verdict("  RTB loop, steps/s", single["rtb"].get(sps), None, n0)
     verdict("  fuzzy / RTB loop (x)", ratios["fuzzy_vs_rtb"], TARGET_VS_RTB, "{:.1f}")
     verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_rtb"], None, "{:.1f}")
-    verdict("  single fuzzy RK4, steps/s", rk4.get(sps), None, n0)
+    verdict("  single fuzzy RK4, steps/s", single["fuzzy_rk4"].get(sps), None, n0)
+    verdict(
+        "  RK4 time / Euler time", ratios["rk4_over_euler_time"], TARGET_RK4, "{:.2f}",
+        higher=False,
+    )  # fmt: skip
+    verdict("  user's numba law, steps/s", single["user_numba"].get(sps), None, n0)
+    verdict(
+        "  numba law time / built-in fuzzy CTC time",
+        ratios["user_numba_over_fuzzy_time"],
+        TARGET_USER_LAW,
+        "{:.2f}",
+        higher=False,
+    )
+    verdict("  user's numpy torque() (callback), steps/s", single["user_python"].get(sps), None, n0)
+    verdict("  numpy torque() time / fuzzy CTC time", ratios["user_python_over_fuzzy_time"],
+            None, "{:.2f}")  # fmt: skip
     verdict(
         "MuJoCo vs simulate, max |q diff| (deg)",
         chk.get("step12", {}).get("max_diff_deg"),
@@ -913,7 +1133,6 @@ def main() -> int:
     verdict(
         f"batch {B} plants, fuzzy Euler, plant-steps/s", batch["fuzzy"].get(psps), TARGET_BATCH, n0
     )
-    verdict("  the same, Python loop", batch["fuzzy_python"].get(psps), None, n0)
     verdict("  mujoco.rollout, 2 threads, open loop", batch["rollout"].get(psps), None, n0)
     verdict(
         "  fuzzy / mujoco.rollout (x)", ratios["batch_fuzzy_vs_rollout"], TARGET_VS_ROLLOUT,
@@ -921,8 +1140,27 @@ def main() -> int:
     )  # fmt: skip
     verdict("  fixed gains", batch["fixed"].get(psps), None, n0)
     verdict("  fuzzy RK4", batch["fuzzy_rk4"].get(psps), None, n0)
+    verdict("  RK4 time / Euler time", ratios["batch_rk4_over_euler_time"], None, "{:.2f}")
     verdict("  fuzzy with measurement noise", batch["fuzzy_noise"].get(psps), None, n0)
-    verdict("  user's numpy controller (sliding-mode CTC)", batch["user"].get(psps), None, n0)
+    verdict("  user's numba law (sliding-mode CTC)", batch["user_numba"].get(psps), None, n0)
+    verdict(
+        "  numba law time / built-in fuzzy CTC time",
+        ratios["batch_user_numba_over_fuzzy_time"],
+        TARGET_USER_LAW,
+        "{:.2f}",
+        higher=False,
+    )
+    verdict("  user's numpy torque() (callback)", batch["user_python"].get(psps), None, n0)
+    verdict("  numpy torque() time / fuzzy CTC time", ratios["batch_user_python_over_fuzzy_time"],
+            None, "{:.2f}")  # fmt: skip
+    verdict("  generated RNEA + ABA alone, us per plant-step", us_of(batch["dynamics"]), None, u2)
+    verdict(
+        "  kernel's own work, us per plant-step (CPU)",
+        ratios["kernel_us_per_plant_step_batch_cpu"],
+        TARGET_KERNEL_BATCH,
+        u2,
+        higher=False,
+    )
     verdict(
         "  batch vs single: max |q - q_single| (rad)",
         logged["q64"].get("max_deviation_vs_single"),
@@ -934,8 +1172,27 @@ def main() -> int:
         "  every signal logged, float32: peak MB", logged["float32"].get("peak_rss_mb"), None, n0
     )
     for label, med in small.items():
+        if label.startswith("dynamics"):
+            continue
         target = TARGET_SMALL if label == "B=192" else None
-        verdict(f"small batch {label}, workers=1, plant-steps/s", med.get(psps), target, n0)
+        verdict(f"small batch {label}, plant-steps/s", med.get(psps), target, n0)
+    verdict("  B=192 generated RNEA + ABA alone, us/plant-step", us_of(small["dynamics B=192"]),
+            None, u2)  # fmt: skip
+    verdict(
+        "  B=192 kernel's own work, us per plant-step",
+        ratios["kernel_us_per_plant_step_192"],
+        TARGET_KERNEL_BATCH,
+        u2,
+        higher=False,
+    )
+    verdict(
+        "  realistic loop / plain fuzzy, same options (x)",
+        ratios["realistic_vs_plain"],
+        TARGET_REALISTIC,
+        "{:.2f}",
+    )
+    verdict("  realistic loop / plain fuzzy B=192 (x)", ratios["realistic_vs_plain_default"], None,
+            "{:.2f}")  # fmt: skip
     verdict(
         "  B=192 fixed-gain time / C loop time",
         ratios["small_fixed_time_over_c"],
@@ -943,6 +1200,7 @@ def main() -> int:
         "{:.2f}",
         higher=False,
     )
+    results.append(build)
     if "error" in build:
         print(_line(build))
     else:
