@@ -70,3 +70,18 @@ def test_version_is_0_2_0_in_the_package_the_metadata_file_and_the_cli(capsys):
         main(["--version"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.strip() == "puma-fuzzy 0.2.0"
+
+
+def test_the_base_classes_moved_and_their_old_path_warns():
+    import puma_fuzzy as pf
+    from puma_fuzzy import contracts
+    from puma_fuzzy.control import base
+
+    for name in ("Controller", "GainScheduler"):
+        with pytest.warns(
+            DeprecationWarning, match=f"contracts.{name} moved to puma_fuzzy.control.base"
+        ):
+            old = getattr(contracts, name)
+        assert old is getattr(base, name) is getattr(pf, name)
+    with pytest.raises(AttributeError, match="no attribute 'Nothing'"):
+        contracts.Nothing  # noqa: B018

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.contracts import GainScheduler
+from puma_fuzzy import GainScheduler
 from puma_fuzzy.control.controllers import ComputedTorqueController, PDGravityController
 from puma_fuzzy.errors import ConfigurationError, DivergenceError
 from puma_fuzzy.results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.contracts import GainScheduler
+from puma_fuzzy import GainScheduler
 from tests.reference_loop import FixedGainCTC, bound, noise_of, reference_run
 
 DT = 1e-3  # s: 1 kHz
