@@ -26,6 +26,7 @@ from .control.controllers import (
 )
 from .control.ramp_scheduler import RampScheduler
 from .control.scheduler import FuzzyGainScheduler, paper_scheduler, zhao_scheduler
+from .control.sliding_mode import SlidingModeController, sliding_mode_ctc
 from .control.stacked import StackedController
 from .errors import (
     ConfigurationError,
@@ -143,6 +144,7 @@ __all__ = [
     "MeasurementNoise",
     "Metrics",
     "Sensor",
+    "SlidingModeController",
     "PDGravityController",
     "PaperTrajectory",
     "QuinticTrajectory",
@@ -159,6 +161,7 @@ __all__ = [
     "max_gain_ctc",
     "pd_gravity",
     "simulate",
+    "sliding_mode_ctc",
     # meshcat viewer
     "Viewer",
     "animate",

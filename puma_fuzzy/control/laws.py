@@ -17,7 +17,10 @@ Law stages write the torque, N m, before the limit:
 - :func:`ctc_law`: :math:`\tau = \hat M(q) g_0 + \hat C \dot q + \hat G [+ \hat F(\dot q)]`,
   one RNEA; I = [friction compensation];
 - :func:`pd_gravity_law`: :math:`\tau = K_p e + K_v \dot e + \hat G(q) [+ \hat F(\dot q)]`;
-  I = [friction compensation].
+  I = [friction compensation];
+- :func:`sliding_mode_law`: :math:`\tau = \hat M(q)(\ddot q_d + \lambda \dot e + k\,
+  \mathrm{sat}(s/\phi)) + \hat C \dot q + \hat G [+ \hat F]`, :math:`s = \dot e + \lambda e`;
+  F = lam | k | phi, I = [friction compensation, rows].
 """
 
 # ruff: noqa: E741
@@ -29,7 +32,14 @@ import numpy as np
 from ..sim.stages import BAD_INPUT, OK, add_friction, gain_stage, inverse_dynamics, law_stage
 from .scheduler_kernels import block_args, block_end, blocks_accel, command_into, command_with, n_blocks
 
-__all__ = ["ctc_law", "fixed_gains", "fuzzy_gains", "pd_gravity_law", "scheduled_gains"]
+__all__ = [
+    "ctc_law",
+    "fixed_gains",
+    "fuzzy_gains",
+    "pd_gravity_law",
+    "scheduled_gains",
+    "sliding_mode_law",
+]
 
 
 @gain_stage
@@ -94,5 +104,32 @@ def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover 
         for j in range(n):
             tau[b, j] = g[1, b, j] * (qd[b, j] - q[b, j]) + g[2, b, j] * (vd[b, j] - v[b, j]) + tau[b, j]
     if I[0]:
+        s = add_friction(dyn, v, tau)
+    return s
+
+
+@law_stage
+def sliding_mode_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
+    """Sliding-mode CTC: RNEA(q, v, a_d + lam e' + k sat(s / phi)) [+ F(v)], s = e' + lam e.
+
+    F = lam | k | phi, (R, n) each flat; I = [friction compensation, R] (R = 1 or B rows).
+    """
+    B, n = q.shape
+    R = I[1]
+    off = R * n
+    a = np.empty_like(q)
+    for b in range(B):
+        r = 0 if R == 1 else b
+        for j in range(n):
+            lam = F[r * n + j]
+            k = F[off + r * n + j]
+            phi = F[2 * off + r * n + j]
+            e = qd[b, j] - q[b, j]
+            ed = vd[b, j] - v[b, j]
+            x = (ed + lam * e) / phi  # NaN stays NaN, as in numpy's clip
+            x = -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+            a[b, j] = ad[b, j] + lam * ed + k * x
+    s = inverse_dynamics(dyn, q, v, a, tau)
+    if s == OK and I[0]:
         s = add_friction(dyn, v, tau)
     return s
