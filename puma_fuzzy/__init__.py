@@ -58,11 +58,23 @@ from .sim.disturbances import (
 from .sim.measurement import Sensor
 from .sim.scenarios import SCENARIOS, Scenario, get_scenario
 from .sim.simulate import simulate
-from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
+from .sim.trajectory import (
+    CallableTrajectory,
+    PaperTrajectory,
+    QuinticTrajectory,
+    SinusoidTrajectory,
+)
 from .studies.compare import CONTROLLERS, Comparison, compare
 from .studies.conditions import Conditions
 from .studies.cost import Cost
-from .studies.families import Family, FixedGains, FuzzyFamily, Param, RampFamily
+from .studies.families import (
+    Family,
+    FixedGains,
+    FuzzyFamily,
+    Param,
+    RampFamily,
+    SlidingModeFamily,
+)
 from .studies.monte_carlo import MonteCarloResult, monte_carlo
 from .studies.tune import Evaluation, TuningInterrupted, TuningResult, evaluate, tune
 from .studies.uncertainty import (
@@ -144,7 +156,9 @@ __all__ = [
     "MeasurementNoise",
     "Metrics",
     "Sensor",
+    "SinusoidTrajectory",
     "SlidingModeController",
+    "SlidingModeFamily",
     "PDGravityController",
     "PaperTrajectory",
     "QuinticTrajectory",

@@ -181,3 +181,34 @@ def test_rows_and_with_rows(puma):
         c.with_rows(Kp=np.ones((2, 3)))
     assert NumpySMC(puma).law_stage(1) is None
     assert c.describe()["type"] == "sliding_mode"
+
+
+# ---------------------------------------------------------------------------- the family
+def test_family_rows_are_each_candidate_alone_and_hold_the_classical_ctc(puma, rng):
+    fam = pf.SlidingModeFamily()
+    assert set(fam.space) == {"lam", "k", "phi"} and all(p.per_joint for p in fam.space.values())
+    B = 5
+    params = {
+        name: np.exp(rng.uniform(np.log(p.low), np.log(p.high), (B, 3)))
+        for name, p in fam.space.items()
+    }
+    ctrl = fam.build(puma, params, torque_limit="urdf")
+    assert ctrl.n_rows == B and ctrl.name == "sliding mode"
+    q, v, qd, vd, ad = (rng.normal(0, 0.3, (B, 3)) for _ in range(5))
+    tau = ctrl.evaluate(0.0, q, v, qd, vd, ad)[0]
+    for b in range(B):
+        one = {k: x[b] for k, x in params.items()}
+        ref = _reference_torque(puma, *(one[k] for k in ("lam", "k", "phi")),
+                                q[b : b + 1], v[b : b + 1], qd[b : b + 1], vd[b : b + 1],
+                                ad[b : b + 1])[0]  # fmt: skip
+        np.testing.assert_allclose(tau[b], np.clip(ref, -puma.tau_max, puma.tau_max), rtol=1e-12,
+                                   atol=1e-10)  # fmt: skip
+    # the first candidate of the study: the classical CTC inside its layer, cost for cost
+    cond = pf.Conditions.make(puma, t_final=0.3, dt=1e-3)
+    cost = pf.Cost({"ise": 1.0})
+    lam, k, phi = SLIDING_MODE_PAPER_EQUIVALENT
+    a = pf.evaluate(fam, puma, {"lam": lam, "k": k, "phi": phi}, cond, cost)
+    b = pf.evaluate(pf.FixedGains(), puma, {"Kp": 300.0, "Kv": 35.0}, cond, cost)
+    np.testing.assert_allclose(a.cost, b.cost, rtol=1e-9)
+    with pytest.raises(ConfigurationError, match="phi must be a Param"):
+        pf.SlidingModeFamily(phi="wide")

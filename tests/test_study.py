@@ -14,7 +14,8 @@ from puma_fuzzy.studies.study import QUICK, condition_sets
 pytest.importorskip("optuna")
 pytestmark = pytest.mark.slow
 
-FAMILIES = ("fixed per joint", "fuzzy (paper's system)", "ramp schedule")
+FAMILIES = ("fixed per joint", "fuzzy (paper's system)", "ramp schedule", "sliding mode")
+SCHEDULED = FAMILIES[1:3]
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +48,8 @@ def test_every_family_starts_from_the_classical_ctc(study):
     for entry in rep["sets"].values():
         first = {f: d["runs"][0]["trials"][0]["params"] for f, d in entry["families"].items()}
         assert first["fixed per joint"] == {"Kp": [300.0] * 3, "Kv": [35.0] * 3}
-        for fam in FAMILIES[1:]:
+        assert first["sliding mode"] == {"lam": [15.0] * 3, "k": [200.0] * 3, "phi": [10.0] * 3}
+        for fam in SCHEDULED:
             p = first[fam]
             assert p["Kp_min"] == [300.0] * 3 and p["Kp_ratio"] == [1.0] * 3
             assert p["Kv_min"] == [35.0] * 3 and p["Kv_ratio"] == [1.0] * 3

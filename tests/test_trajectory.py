@@ -120,3 +120,33 @@ def test_as_trajectory_errors():
     with pytest.raises(ConfigurationError, match="must be callable"):
         as_trajectory(42)
     assert isinstance(as_trajectory("paper"), PaperTrajectory)
+
+
+def test_sinusoid_trajectory_is_the_paper_reference_written_as_sinusoids():
+    from puma_fuzzy.sim.trajectory import PaperTrajectory, SinusoidTrajectory
+
+    h = np.pi / 2
+    paper_as_sines = SinusoidTrajectory(
+        offset=[3.0, 2.0, 4.0], amplitude=[[6.0, 4.0, 5.0], [6.0, 4.0, 5.0]],
+        frequency=[1.0, 2.0], phase=[[0.0, h, 0.0], [0.0, 0.0, h]], units="deg",
+    )  # fmt: skip
+    t = np.linspace(0.0, 7.0, 301)
+    for x, y in zip(paper_as_sines(t), PaperTrajectory()(t), strict=True):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-14)
+    q, v, a = paper_as_sines(1.3)
+    assert q.shape == v.shape == a.shape == (3,) and paper_as_sines.n_joints == 3
+
+
+def test_sinusoid_trajectory_derivatives_are_finite_differences_and_shapes_are_checked():
+    from puma_fuzzy.errors import InputError
+    from puma_fuzzy.sim.trajectory import SinusoidTrajectory
+
+    ref = SinusoidTrajectory(np.zeros(6), np.linspace(0.1, 0.6, 6), [1.5], phase=np.arange(6.0))
+    t, h = np.linspace(0.0, 3.0, 50), 1e-5  # s
+    q1, v1, _ = ref(t + h)
+    q0, v0, _ = ref(t - h)
+    _, v, a = ref(t)
+    np.testing.assert_allclose((q1 - q0) / (2 * h), v, atol=1e-8)  # central differences, O(h^2)
+    np.testing.assert_allclose((v1 - v0) / (2 * h), a, atol=1e-8)
+    with pytest.raises(InputError, match=r"amplitude must be a scalar, \(6,\) or \(1, 6\)"):
+        SinusoidTrajectory(np.zeros(6), np.ones(5), [1.0])

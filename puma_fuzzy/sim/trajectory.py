@@ -8,6 +8,8 @@ Values are SI (rad, rad/s, rad/s^2); degrees only where the user asks for them.
   or ``"rad"``; the paper does not state units, and radians ask a Puma for torques in
   the kN m range.
 - :class:`QuinticTrajectory`: rest-to-rest quintic point-to-point move, held at both ends.
+- :class:`SinusoidTrajectory`: a sum of sinusoids per joint about an offset (the paper's
+  form with other amplitudes, frequencies and phases; any arm).
 - :class:`CallableTrajectory`: wraps a user function ``f(t) -> (q_d, v_d, a_d)``.
 - :func:`as_trajectory`: accept any of the above (or a bare callable with ``n_joints``).
 """
@@ -27,6 +29,7 @@ __all__ = [
     "CallableTrajectory",
     "PaperTrajectory",
     "QuinticTrajectory",
+    "SinusoidTrajectory",
     "Trajectory",
     "as_trajectory",
     "sample_trajectory",
@@ -95,6 +98,66 @@ class PaperTrajectory:
         v = np.stack([6.0 * (c1 + 2.0 * c2), 4.0 * (-s1 + 2.0 * c2), 5.0 * (c1 - 2.0 * s2)], -1)
         a = np.stack([6.0 * (-s1 - 4.0 * s2), 4.0 * (-c1 - 4.0 * s2), 5.0 * (-s1 - 4.0 * c2)], -1)
         return k * q, k * v, k * a
+
+
+@dataclass(frozen=True)
+class SinusoidTrajectory:
+    r"""A sum of H sinusoids per joint about an offset, in ``units`` (then rad).
+
+    .. math::
+        q_{d,j}(t) = c_j + \sum_h A_{hj} \sin(\omega_h t + \varphi_{hj})
+
+    with its analytic velocity and acceleration. ``offset`` (n,); ``amplitude`` and
+    ``phase`` (rad) (H, n) or (n,) for H = 1; ``frequency`` (H,) in rad/s.
+
+    Raises:
+        InputError: arrays of inconsistent shapes or non-finite values.
+
+    """
+
+    offset: Any
+    amplitude: Any
+    frequency: Any
+    phase: Any = 0.0
+    units: str = "rad"
+    n_joints: int = field(default=0, init=False)
+
+    def __post_init__(self) -> None:
+        k = _units_scale(self.units)
+        c = np.atleast_1d(finite_array("offset", self.offset))
+        if c.ndim != 1:
+            raise InputError(f"offset must be (n,) joint positions; got shape {c.shape}")
+        n = c.size
+        w = np.atleast_1d(finite_array("frequency", self.frequency))
+        if w.ndim != 1:
+            raise InputError(f"frequency must be (H,) in rad/s; got shape {w.shape}")
+        H = w.size
+        out = {}
+        for name in ("amplitude", "phase"):
+            x = finite_array(name, getattr(self, name))
+            try:
+                out[name] = np.broadcast_to(x, (H, n)).astype(np.float64)
+            except ValueError:
+                raise InputError(
+                    f"{name} must be a scalar, ({n},) or ({H}, {n}) for {H} frequencies and "
+                    f"{n} joints; got shape {x.shape}"
+                ) from None
+        object.__setattr__(self, "offset", c * k)
+        object.__setattr__(self, "amplitude", out["amplitude"] * k)
+        object.__setattr__(self, "frequency", w)
+        object.__setattr__(self, "phase", out["phase"])
+        object.__setattr__(self, "units", "rad")
+        object.__setattr__(self, "n_joints", int(n))
+
+    def __call__(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return (q_d, v_d, a_d) in rad, rad/s, rad/s^2 at time(s) ``t`` (s)."""
+        tt = _time(t)
+        arg = tt[..., None, None] * self.frequency[:, None] + self.phase  # (..., H, n)
+        A, w = self.amplitude, self.frequency[:, None]
+        q = self.offset + (A * np.sin(arg)).sum(axis=-2)
+        v = (A * w * np.cos(arg)).sum(axis=-2)
+        a = -(A * w**2 * np.sin(arg)).sum(axis=-2)
+        return q, v, a
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,9 @@ Families here:
   classical gains, K_max = ratio x K_min, G1, G2 and the SN/SP peak of the five sets.
 - :class:`RampFamily`: CTC with the analytic ramp schedule
   (:class:`~puma_fuzzy.control.ramp_scheduler.RampScheduler`), the same six gain parameters.
+- :class:`SlidingModeFamily`: sliding-mode CTC with a boundary layer
+  (:class:`~puma_fuzzy.control.sliding_mode.SlidingModeController`): the surface slope lam
+  (1/s), the switching gain k (rad/s^2) and the layer width phi (rad/s), per joint.
 
 A user's family: subclass :class:`Family`, set ``name`` and ``space``, override ``build``
 (docs/study.md has an example).
@@ -30,10 +33,11 @@ import numpy as np
 from ..control.controllers import ComputedTorqueController
 from ..control.ramp_scheduler import RampScheduler
 from ..control.scheduler import FuzzyGainScheduler
+from ..control.sliding_mode import SlidingModeController
 from ..control.stacked import StackedScheduler
 from ..errors import ConfigurationError
 
-__all__ = ["Family", "FixedGains", "FuzzyFamily", "Param", "RampFamily"]
+__all__ = ["Family", "FixedGains", "FuzzyFamily", "Param", "RampFamily", "SlidingModeFamily"]
 
 
 @dataclass(frozen=True)
@@ -274,3 +278,40 @@ class RampFamily(_ScheduledFamily):
         """CTC with a per-row ramp scheduler."""
         sched = RampScheduler(int(robot.nv), **self.gain_bounds(params))
         return ComputedTorqueController(robot, scheduler=sched, name=self.name, **options)
+
+
+class SlidingModeFamily(Family):
+    r"""Sliding-mode CTC with a boundary layer: the textbook robust answer to model error.
+
+    .. math::
+        \Gamma_0 = \ddot q_d + \lambda \dot e + k\,\mathrm{sat}(s/\phi),\quad
+        s = \dot e + \lambda e
+
+    Inside a wide layer the law is a fixed-gain CTC (Kv = lam + k/phi, Kp = lam k/phi), so
+    the family holds the classical CTC: lam = 15, k = 200, phi = 10 is Kp = 300, Kv = 35.
+
+    Args:
+        lam: surface slope, 1/s: a :class:`Param` to tune or a fixed number (per joint).
+        k: switching gain, rad/s^2, likewise.
+        phi: boundary-layer width, rad/s, likewise.
+        name: label.
+
+    """
+
+    name = "sliding mode"
+
+    def __init__(
+        self,
+        lam: Any = Param(1.0, 100.0, log=True, per_joint=True),
+        k: Any = Param(1.0, 5000.0, log=True, per_joint=True),
+        phi: Any = Param(0.01, 50.0, log=True, per_joint=True),
+        *,
+        name: str | None = None,
+    ):
+        super().__init__(name, lam=lam, k=k, phi=phi)
+
+    def build(self, robot: Any, params: dict[str, np.ndarray], **options: Any) -> Any:
+        """Sliding-mode CTC whose (B, n) lam, k, phi are the candidates'."""
+        return SlidingModeController(
+            robot, lam=params["lam"], k=params["k"], phi=params["phi"], name=self.name, **options
+        )

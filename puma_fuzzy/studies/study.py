@@ -6,6 +6,9 @@ Every family gets the same optimiser, budget and seeds, on the same conditions:
   K_min (allowed below the classical gains), shared ratios K_max/K_min >= 1, G1, G2 and the
   SN/SP peak; the analytic ramp schedule with the same gain parameters. Both scheduled
   families contain the fixed gains (ratios 1), so a schedule can only win by scheduling.
+  Beside them the textbook robust alternative: sliding-mode CTC with a boundary layer
+  (per-joint slope lam, switching gain k, layer width phi), which holds the classical CTC
+  inside a wide layer.
 - **condition sets**: ``nominal`` (the nominal plant, exact model, ideal measurement) and
   ``mismatch_noise`` (plants drawn with mass, inertia, friction and payload errors, an
   encoder, velocity by filtered differences, Gaussian position noise, a one-period delay).
@@ -41,7 +44,7 @@ from ..errors import ConfigurationError
 from .conditions import Conditions
 from .cost import Cost
 from .executors import WorkersLost
-from .families import FixedGains, FuzzyFamily, Param, RampFamily
+from .families import FixedGains, FuzzyFamily, Param, RampFamily, SlidingModeFamily
 from .tune import evaluate, tune
 
 __all__ = ["QUICK", "STANDARD", "StudySettings", "condition_sets", "outcome", "run_study"]
@@ -124,6 +127,7 @@ def _families() -> list[Any]:
             Kp_min=Param(50.0, 5000.0, log=True, **pj), Kv_min=Param(5.0, 200.0, log=True, **pj),
             name="ramp schedule",
         ),
+        SlidingModeFamily(name="sliding mode"),
     ]  # fmt: skip
 
 
@@ -131,12 +135,18 @@ def _starts(family: Any) -> list[dict[str, float]]:
     """Return the family's first candidates: the paper's classical CTC, and its fuzzy schedule.
 
     Every family starts from the same classical CTC (Kp = 300, Kv = 35); the scheduled
-    families hold it with K_max = K_min, and also start from the paper's schedule.
+    families hold it with K_max = K_min, and also start from the paper's schedule; the
+    sliding-mode family holds it inside a wide layer (lam = 15, k/phi = 20, phi = 10 rad/s).
     """
     from ..control.scheduler import G1_DEFAULT, G2_DEFAULT, KP_BOUNDS_DEFAULT, KV_BOUNDS_DEFAULT
 
     if isinstance(family, FixedGains):
         return [{"Kp": 300.0, "Kv": 35.0}]
+    if isinstance(family, SlidingModeFamily):  # the classical CTC inside a 10 rad/s layer
+        from ..control.sliding_mode import SLIDING_MODE_PAPER_EQUIVALENT
+
+        lam, k, phi = SLIDING_MODE_PAPER_EQUIVALENT
+        return [{"lam": lam, "k": k, "phi": phi}]
     paper = {
         "Kp_min": KP_BOUNDS_DEFAULT[0],
         "Kp_ratio": KP_BOUNDS_DEFAULT[1] / KP_BOUNDS_DEFAULT[0],
