@@ -14,7 +14,7 @@ from puma_fuzzy.errors import ConfigurationError
 from puma_fuzzy.studies.conditions import Conditions
 from puma_fuzzy.studies.cost import Cost, term_values
 from puma_fuzzy.studies.families import FixedGains, FuzzyFamily, Param, RampFamily
-from puma_fuzzy.studies.tune import evaluate, evaluate_candidates, tune
+from puma_fuzzy.studies.tune import Evaluation, evaluate, evaluate_candidates, tune
 
 pytest.importorskip("optuna")
 
@@ -344,3 +344,22 @@ def test_tune_runs_on_another_robot():
     assert res.best_params["Kp"].shape == (n,) and len(res.trials) == 4
     again = evaluate(FixedGains(), UR5, res.best_params, cond, Cost())
     assert again.cost.mean() == pytest.approx(res.best_value, rel=1e-12)
+
+
+def test_concatenated_evaluations_are_one_evaluation_of_all_conditions():
+    a_cond = Conditions.make(ROBOT, t_final=0.2, dt=1e-3, label="a")
+    ref = pf.QuinticTrajectory(np.zeros(3), np.full(3, 0.1), 0.2)
+    b_cond = Conditions.make(ROBOT, trajectory=ref, t_final=0.2, dt=1e-3, label="b")
+    p = {"Kp": 300.0, "Kv": 35.0}
+    a, b = (evaluate(FixedGains(), ROBOT, p, c, Cost()) for c in (a_cond, b_cond))
+    ab = Evaluation.concat([a, b])
+    np.testing.assert_array_equal(ab.cost, np.concatenate([a.cost, b.cost]))
+    for k in a.terms:
+        np.testing.assert_array_equal(ab.terms[k], np.concatenate([a.terms[k], b.terms[k]]))
+    assert ab.label == "a + b" and ab.feasible and ab.violation == max(a.violation, b.violation)
+    # paired against itself shifted: the mean difference of all conditions
+    assert ab.paired(Evaluation.concat([a, a]))["mean"] == pytest.approx(
+        (b.cost - a.cost).mean() / 2
+    )
+    with pytest.raises(ConfigurationError, match="concat needs at least one Evaluation"):
+        Evaluation.concat([])

@@ -195,6 +195,27 @@ class Evaluation:
             "n": int(d.size),
         }
 
+    @classmethod
+    def concat(cls, evaluations: list[Evaluation], label: str | None = None) -> Evaluation:
+        """Return one evaluation of all their conditions, in order (feasible if all are).
+
+        Raises:
+            ConfigurationError: an empty list.
+
+        """
+        if not evaluations:
+            raise ConfigurationError("concat needs at least one Evaluation; got none")
+        ev = evaluations
+        return cls(
+            label=" + ".join(e.label for e in ev) if label is None else str(label),
+            cost=np.concatenate([e.cost for e in ev]),
+            terms={k: np.concatenate([e.terms[k] for e in ev]) for k in ev[0].terms},
+            per_joint={k: np.concatenate([e.per_joint[k] for e in ev]) for k in ev[0].per_joint},
+            diverged=np.concatenate([e.diverged for e in ev]),
+            feasible=all(e.feasible for e in ev),
+            violation=max(e.violation for e in ev),
+        )
+
     def plot(self, terms: Any = None) -> Any:
         """Cost and terms per condition as bars; returns the matplotlib Figure.
 

@@ -196,22 +196,103 @@ def plot_held_out(report: dict[str, Any]) -> Any:
     return fig
 
 
+def plot_convergence(report: dict[str, Any]) -> Any:
+    """Best cost against the number of candidates, per arm, set, family and sampler.
+
+    One panel per (arm, condition set); the cost is the middle lambda's, relative to the
+    classical CTC's ISE (the first candidate of every family). Returns the Figure.
+    """
+    import matplotlib.pyplot as plt
+
+    panels = [(arm, name, entry) for arm, a in report["arms"].items()
+              for name, entry in a["sets"].items()]  # fmt: skip
+    fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(4.2 * max(len(panels), 1), 3.8),
+                             squeeze=False)  # fmt: skip
+    batch = int(report["settings"]["batch_size"])
+    styles = ["-", "--", ":", "-."]
+    for ax, (arm, name, entry) in zip(axes[0], panels, strict=False):
+        for i, (fam, by_sampler) in enumerate(entry["convergence"].items()):
+            for j, (sampler, best) in enumerate(by_sampler.items()):
+                x = batch * (1 + np.arange(len(best)))
+                ax.plot(x, best, styles[j % 4], color=f"C{i}", label=f"{fam}, {sampler}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("candidates")
+        ax.set_title(f"{arm}, {name.replace('_', ' + ')}", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("best tuning cost (middle lambda)")
+    axes[0][-1].legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
+_SWEEP_LABELS = {
+    "counts_per_rev": "encoder counts per revolution",
+    "std_q": "position noise std (rad)",
+    "velocity_cutoff": "velocity filter cut-off (Hz)",
+    "mismatch": "mismatch size (x the study's spread)",
+}
+
+
+def plot_sweep(report: dict[str, Any]) -> Any:
+    """Held-out cost of the best schedule (and sliding mode) vs tuned fixed gains, per factor.
+
+    One panel per factor of the sweep, one line per arm; 95 % paired intervals. Returns the
+    Figure (None when no arm has a sweep).
+    """
+    import matplotlib.pyplot as plt
+
+    arms = {a: r["sweep"] for a, r in report["arms"].items() if "sweep" in r}
+    if not arms:
+        return None
+    factors = list(next(iter(arms.values()))["factors"])
+    fig, axes = plt.subplots(1, len(factors), figsize=(4.0 * len(factors), 3.8), squeeze=False)
+    for ax, factor in zip(axes[0], factors, strict=True):
+        for i, (arm, sw) in enumerate(arms.items()):
+            pts = sw["factors"][factor]
+            x = np.array([p["value"] for p in pts])
+            for key, style, what in (("schedule_vs_fixed", "o-", "best schedule"),
+                                     ("sliding_mode_vs_fixed", "s--", "sliding mode")):  # fmt: skip
+                m, lo, hi = (np.array([100 * p[key][k] / p[key]["base"] for p in pts])
+                             for k in ("mean", "low", "high"))  # fmt: skip
+                c = f"C{2 * i + int(key.startswith('sliding'))}"
+                ax.errorbar(x, m, yerr=[m - lo, hi - m], fmt=style, color=c, capsize=3, ms=4,
+                            label=f"{arm}: {what}")  # fmt: skip
+        if factor == "counts_per_rev":
+            ax.set_xscale("log", base=2)
+        ax.axhline(0.0, color="k", lw=0.8)
+        ax.set_xlabel(_SWEEP_LABELS.get(factor, factor))
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("held-out cost vs tuned fixed gains (%)")
+    axes[0][-1].legend(fontsize=7)
+    fig.suptitle("Where scheduling pays: negative is better than tuned fixed gains", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def write_study_figures(report: dict[str, Any], out: Path) -> list[Path]:
-    """Write the fronts of every set and the held-out figure as PNG files; return the paths."""
+    """Write every arm's fronts and held-out figure, the convergence and the sweep as PNGs.
+
+    Returns the paths written.
+    """
     import matplotlib.pyplot as plt
 
     paths = []
-    for set_name in report["sets"]:
-        ys = ["variation_rate"] + (["noise_torque"] if set_name != "nominal" else [])
-        for y in ys:
-            fig = plot_fronts(report, set_name, y)
-            p = Path(out) / f"front_{set_name}_{y}.png"
-            fig.savefig(p, dpi=110)
-            plt.close(fig)
-            paths.append(p)
-    fig = plot_held_out(report)
-    p = Path(out) / "held_out.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+
+    def save(fig: Any, name: str) -> None:
+        if fig is None:
+            return
+        p = Path(out) / name
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    for arm, arm_report in report["arms"].items():
+        for set_name in arm_report["sets"]:
+            ys = ["variation_rate"] + (["noise_torque"] if set_name != "nominal" else [])
+            for y in ys:
+                save(plot_fronts(arm_report, set_name, y), f"{arm}_front_{set_name}_{y}.png")
+        save(plot_held_out(arm_report), f"{arm}_held_out.png")
+    save(plot_convergence(report), "convergence.png")
+    save(plot_sweep(report), "sweep.png")
     return paths
