@@ -55,7 +55,9 @@ class StudySettings:
     """Budget and conditions of the study (times in s, angles in deg where named so).
 
     Attributes:
-        n_trials, batch_size: optimiser budget per (arm, family, condition set, lambda).
+        n_trials, batch_size: optimiser budget of each winner's run (the middle lambda, every
+            sampler) per (arm, family, condition set).
+        front_trials: budget of the other lambdas' runs (the fronts only); None: n_trials.
         lambdas: weights of the torque-variation term.
         samplers: optuna samplers; the first traces the fronts over every lambda, each tunes
             the middle lambda (the held-out winners), the same seed for every family.
@@ -72,8 +74,9 @@ class StudySettings:
 
     """
 
-    n_trials: int = 192
+    n_trials: int = 480
     batch_size: int = 24
+    front_trials: int | None = 96
     lambdas: tuple[float, ...] = (0.03, 0.3, 3.0)
     samplers: tuple[str, ...] = ("tpe", "cmaes")
     seed: int = 0
@@ -96,6 +99,8 @@ class StudySettings:
         for name in ("n_trials", "batch_size", "n_plants", "held_out_plants"):
             whole_number(name, getattr(self, name), 1)
         whole_number("sweep_plants", self.sweep_plants, 0)
+        if self.front_trials is not None:
+            whole_number("front_trials", self.front_trials, 1)
         for name in ("t_final", "held_out_t_final", "dt", "control_dt"):
             positive_time(name, getattr(self, name))
         positive_number("velocity_cutoff", self.velocity_cutoff, fix=" Hz")
@@ -183,8 +188,8 @@ ARMS: dict[str, Arm] = _arms()
 
 STANDARD = StudySettings()
 QUICK = StudySettings(
-    n_trials=16, batch_size=8, lambdas=(0.1, 1.0), t_final=1.0, held_out_t_final=1.5,
-    n_plants=2, held_out_plants=3, sweep_plants=1,
+    n_trials=16, batch_size=8, front_trials=None, lambdas=(0.1, 1.0), t_final=1.0,
+    held_out_t_final=1.5, n_plants=2, held_out_plants=3, sweep_plants=1,
 )  # fmt: skip
 
 HELD_OUT_ERRORS_DEG = ARMS["puma"].held_out_errors_deg  # deg: starts not tuned on
@@ -442,7 +447,7 @@ def _tune_set(
                 robot,
                 cond,
                 cost(lam),
-                n_trials=s.n_trials,
+                n_trials=s.n_trials if lam == middle or s.front_trials is None else s.front_trials,
                 batch_size=s.batch_size,
                 sampler=sampler,
                 seed=s.seed,
