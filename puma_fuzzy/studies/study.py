@@ -1,6 +1,7 @@
-r"""The tuned study: whether fuzzy gain scheduling beats well-tuned fixed gains on the Puma 600.
+r"""The tuned study: whether gain scheduling (or sliding mode) beats well-tuned fixed gains.
 
-Every family gets the same optimiser, budget and seeds, on the same conditions:
+On every arm of :data:`ARMS` (the Puma 600's first three joints; example-robot-data's UR5,
+six joints), every family gets the same optimiser, budget and seeds, on the same conditions:
 
 - **families**: fixed per-joint gains (Kp_i, Kv_i); the paper's fuzzy scheduler with per-joint
   K_min (allowed below the classical gains), shared ratios K_max/K_min >= 1, G1, G2 and the
@@ -12,17 +13,22 @@ Every family gets the same optimiser, budget and seeds, on the same conditions:
 - **condition sets**: ``nominal`` (the nominal plant, exact model, ideal measurement) and
   ``mismatch_noise`` (plants drawn with mass, inertia, friction and payload errors, an
   encoder, velocity by filtered differences, Gaussian position noise, a one-period delay).
-  Both: the paper's trajectory in degrees from rest with initial errors of both signs, a
-  1 kHz zero-order hold, torque saturation at the URDF limits.
+  Both: the arm's reference (the paper's trajectory in degrees on the Puma) from rest with
+  initial errors of both signs, a 1 kHz zero-order hold, torque saturation at the URDF limits.
 - **cost**: :math:`\mathrm{ISE}/\mathrm{ISE}_0 + \lambda\,V/V_0` (V the torque variation rate,
   subscript 0 the paper's classical CTC on the same conditions) for several :math:`\lambda`;
   the Pareto fronts are the non-dominated trials of all :math:`\lambda`, also against the
   noise-induced torque on ``mismatch_noise``.
 - **held out**: each family's winner at the middle :math:`\lambda`, tuned once per sampler
-  (TPE and CMA-ES), on new plants (another seed), other initial errors and a longer run;
-  paired bootstrap intervals against the fixed gains tuned by the same sampler. A difference
-  counts only when it holds for every sampler (:func:`outcome`): the optimisers' own spread
-  is as large as the differences between families on these flat landscapes.
+  (TPE and CMA-ES), on new plants (``held_out_plants``, another seed) x 2 new starts, or on
+  the nominal plant from 2 x ``held_out_plants`` random starts, each on the tuning reference
+  and on a second one, in longer runs; paired bootstrap intervals against the fixed gains
+  tuned by the same sampler. A difference counts only when it holds for every sampler, and
+  the verdict is "undecided" when the samplers' intervals do not overlap (:func:`outcome`).
+- **convergence**: the best cost after each batch, per family and sampler.
+- **sweep** (:data:`SWEEP`): the mismatch_noise winners re-run, one factor at a time, with
+  encoders of 2^12..2^20 counts, more or less noise, other velocity filters and smaller or
+  larger plant errors: where the best schedule starts to pay against tuned fixed gains.
 
 :func:`run_study` returns a JSON-ready dict (every number) and writes the figures when given
 a directory; ``puma-fuzzy study --out DIR`` is the command line (``--quick``: a small budget
