@@ -119,12 +119,15 @@ def test_paired_numbers_and_verdicts_follow_from_the_held_out_costs(study):
             word = "no consistent difference"
             lows = [entry["paired_vs_fixed"][fam][smp]["cost"]["low"] for smp in QUICK.samplers]
             highs = [entry["paired_vs_fixed"][fam][smp]["cost"]["high"] for smp in QUICK.samplers]
-            if max(lows) > min(highs):
-                word = "undecided"
-            elif all(x == -1 for x in signs):
+            disjoint = max(lows) > min(highs)
+            if all(x == -1 for x in signs):
                 word = "better"
             elif all(x == 1 for x in signs):
                 word = "worse"
+            elif disjoint:
+                word = "undecided"
+            if disjoint and word in ("better", "worse"):
+                word += " (the samplers disagree on the size: their intervals do not overlap)"
             line = next(v for v in rep["verdicts"] if v.startswith(f"[{arm} {set_name}] {fam}"))
             assert line.endswith(": " + word)
     assert rep["verdict"]
@@ -236,9 +239,11 @@ def test_the_ur5_arm_has_its_own_references_starts_and_limits():
     ("intervals", "word"),
     [
         ([(-3.0, -2.0), (-2.5, -1.0)], "better"),
+        ([(-3.0, -2.0), (-1.5, -1.0)], "better"),  # disjoint, but the same direction
         ([(1.0, 2.0), (0.5, 3.0)], "worse"),
-        ([(-3.0, -2.0), (-1.0, 0.5)], "undecided"),  # disjoint: the optimisers disagree
+        ([(-3.0, -2.0), (-1.0, 0.5)], "undecided"),  # disjoint, not the same direction
         ([(-3.0, -1.0), (-1.5, 0.5)], "no consistent difference"),
+        ([(-3.0, -1.0), (0.5, 2.0)], "undecided"),
     ],
 )
 def test_outcome_reads_the_intervals(intervals, word):

@@ -53,7 +53,19 @@ from .executors import WorkersLost
 from .families import FixedGains, FuzzyFamily, Param, RampFamily, SlidingModeFamily
 from .tune import evaluate, tune
 
-__all__ = ["QUICK", "STANDARD", "StudySettings", "condition_sets", "outcome", "run_study"]
+__all__ = [
+    "ARMS",
+    "QUICK",
+    "STANDARD",
+    "SWEEP",
+    "Arm",
+    "StudySettings",
+    "condition_sets",
+    "outcome",
+    "run_study",
+    "samplers_agree",
+    "sweep_conditions",
+]
 
 
 @dataclass(frozen=True)
@@ -367,21 +379,28 @@ def sweep_conditions(nominal: Any, s: StudySettings, factor: str, value: float,
     )  # fmt: skip
 
 
+def samplers_agree(by_sampler: dict[str, dict[str, Any]]) -> bool:
+    """Tell whether the samplers' 95 % intervals of the held-out cost difference overlap."""
+    pairs = [p["cost"] for p in by_sampler.values()]
+    return not pairs or max(p["low"] for p in pairs) <= min(p["high"] for p in pairs)
+
+
 def outcome(by_sampler: dict[str, dict[str, Any]]) -> str:
     """Return "better", "worse", "undecided" or "no consistent difference".
 
     From the paired held-out cost differences against tuned fixed gains, one per sampler:
-    "undecided" when two samplers' 95 % intervals do not overlap (the optimisers disagree
-    beyond their intervals, so the budget decides the answer); otherwise better (worse) only
-    when every sampler's interval lies below (above) zero.
+    better (worse) when every sampler's 95 % interval lies below (above) zero, even if the
+    samplers disagree on the size; "undecided" when they do not agree on the direction and
+    their intervals do not overlap (the optimiser, not the family, decides the answer);
+    otherwise "no consistent difference".
     """
     pairs = [p["cost"] for p in by_sampler.values()]
-    if pairs and max(p["low"] for p in pairs) > min(p["high"] for p in pairs):
-        return "undecided"
     if all(p["high"] < 0 for p in pairs):
         return "better"
     if all(p["low"] > 0 for p in pairs):
         return "worse"
+    if not samplers_agree(by_sampler):
+        return "undecided"
     return "no consistent difference"
 
 
@@ -391,9 +410,12 @@ def _verdict(name: str, by_sampler: dict[str, dict[str, Any]]) -> str:
         p = pairs["cost"]
         pct, lo, hi = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
         parts.append(f"{sampler} {pct:+.1f} % [{lo:+.1f}, {hi:+.1f}]")
+    word = outcome(by_sampler)
+    if word in ("better", "worse") and not samplers_agree(by_sampler):
+        word += " (the samplers disagree on the size: their intervals do not overlap)"
     return (
         f"{name}: held-out cost against tuned fixed gains (95 % interval) "
-        f"{'; '.join(parts)}: {outcome(by_sampler)}"
+        f"{'; '.join(parts)}: {word}"
     )
 
 
