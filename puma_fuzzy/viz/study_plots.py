@@ -174,7 +174,7 @@ def plot_fronts(report: dict[str, Any], set_name: str, y: str = "variation_rate"
 
 
 def plot_held_out(report: dict[str, Any]) -> Any:
-    """Held-out cost difference of each schedule against tuned fixed gains, with intervals."""
+    """Held-out cost difference of each family against tuned fixed gains, with intervals."""
     import matplotlib.pyplot as plt
 
     rows = []
@@ -185,12 +185,19 @@ def plot_held_out(report: dict[str, Any]) -> Any:
                 pct = (100 * p[k] / p["base"] for k in ("mean", "low", "high"))
                 rows.append((f"{fam}, {sampler}\n{set_name}", *pct))
     fig, ax = plt.subplots(figsize=(7.2, 0.8 + 0.6 * max(len(rows), 1)))
+    clip = 100.0  # %: a winner that fails on some held-out runs is drawn at the edge
     for i, (_, m, lo, hi) in enumerate(rows):
+        if abs(m) > clip:
+            ax.plot(np.sign(m) * clip, i, ">" if m > 0 else "<", color="C3")
+            ax.annotate(f"{m:+.0f} %", (np.sign(m) * clip, i), textcoords="offset points",
+                        xytext=(-40 if m > 0 else 8, 6), fontsize=7, color="C3")  # fmt: skip
+            continue
+        lo, hi = max(lo, -clip), min(hi, clip)
         ax.errorbar(m, i, xerr=[[m - lo], [hi - m]], fmt="o", color="C0", capsize=4)
     ax.axvline(0.0, color="k", lw=0.8)
     ax.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=8)
     ax.set_xlabel("held-out cost vs fixed gains of the same sampler (%), 95 % interval")
-    ax.set_title("Negative: the schedule is better")
+    ax.set_title("Negative: the family is better than tuned fixed gains")
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
     return fig
@@ -215,8 +222,13 @@ def plot_convergence(report: dict[str, Any]) -> Any:
             for j, (sampler, best) in enumerate(by_sampler.items()):
                 x = batch * (1 + np.arange(len(best)))
                 ax.plot(x, best, styles[j % 4], color=f"C{i}", label=f"{fam}, {sampler}")
+        from matplotlib.ticker import NullFormatter, ScalarFormatter
+
         ax.set_xscale("log")
         ax.set_yscale("log")
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(ScalarFormatter())
+            axis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("candidates")
         ax.set_title(f"{arm}, {name.replace('_', ' + ')}", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
@@ -226,9 +238,10 @@ def plot_convergence(report: dict[str, Any]) -> Any:
     return fig
 
 
+_SWEEP_UNITS = {"std_q": 1e6}  # rad -> urad on the axis
 _SWEEP_LABELS = {
     "counts_per_rev": "encoder counts per revolution",
-    "std_q": "position noise std (rad)",
+    "std_q": "position noise std (urad)",
     "velocity_cutoff": "velocity filter cut-off (Hz)",
     "mismatch": "mismatch size (x the study's spread)",
 }
@@ -250,7 +263,7 @@ def plot_sweep(report: dict[str, Any]) -> Any:
     for ax, factor in zip(axes[0], factors, strict=True):
         for i, (arm, sw) in enumerate(arms.items()):
             pts = sw["factors"][factor]
-            x = np.array([p["value"] for p in pts])
+            x = np.array([p["value"] for p in pts]) * _SWEEP_UNITS.get(factor, 1.0)
             for key, style, what in (("schedule_vs_fixed", "o-", "best schedule"),
                                      ("sliding_mode_vs_fixed", "s--", "sliding mode")):  # fmt: skip
                 m, lo, hi = (np.array([100 * p[key][k] / p[key]["base"] for p in pts])
