@@ -44,6 +44,17 @@ def main(path: str) -> None:
                 cmp = [pct(vs[x]["cost"]) for x in smp] if vs else [""] * len(smp)
                 word = outcome(vs) if vs else ""
                 print(f"| {arm} | {name} | {fam} | " + " | ".join(cells + cmp) + f" | {word} |")
+    print("\nHeld-out runs a winner fails (cost > 3 x the fixed gains' on the same run):")
+    for arm, a in rep["arms"].items():
+        for name, e in a["sets"].items():
+            for x in smp:
+                ho = e["held_out"][x]
+                base = [c for c in ho[next(iter(ho))]["cost"]]
+                for fam, ev in ho.items():
+                    ratio = sorted(c / b for c, b in zip(ev["cost"], base, strict=True))
+                    bad = sum(r > 3 for r in ratio)
+                    if bad:
+                        print(f"  {arm} {name} {x} {fam}: {bad} of {len(ratio)}")
     print("\nSampler agreement (held-out cost, first sampler's winner minus second's):")
     for arm, a in rep["arms"].items():
         for name, e in a["sets"].items():
