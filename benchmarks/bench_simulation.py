@@ -242,7 +242,6 @@ def case_breakdown(t_final: float, reps: int = 20000) -> dict:
 
     if native.available():  # the two Pinocchio calls of a step from compiled code
         from numba import njit
-
         from puma_fuzzy.sim.compiled_step import _native_rows
 
         @njit

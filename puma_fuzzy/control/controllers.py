@@ -33,8 +33,8 @@ from numba import njit
 
 from .._validation import finite_array, per_joint
 from ..contracts import Controller, GainScheduler
-from ..sim.stages import LawStage
 from ..errors import ConfigurationError, InputError
+from ..sim.stages import LawStage
 
 __all__ = [
     "ComputedTorqueController",
@@ -97,7 +97,7 @@ def pd_command_into(q, v, qd, vd, ad, Kp, Kv, out):  # pragma: no cover - compil
 
 
 def fixed_gain_stage(Kp: np.ndarray, Kv: np.ndarray, n: int) -> tuple[Any, np.ndarray, np.ndarray]:
-    """The gain stage :func:`~.laws.fixed_gains` of gains (n,) or (B, n): Kp | Kv, [rows]."""
+    """Return the gain stage :func:`~.laws.fixed_gains` of gains (n,) or (B, n) and its F, I."""
     from . import laws
 
     kp, kv = np.asarray(Kp, float).reshape(-1, n), np.asarray(Kv, float).reshape(-1, n)
@@ -286,7 +286,7 @@ class PDGravityController(Controller):
         return self.Kp, self.Kv
 
     def law_stage(self, n_rows: int) -> LawStage | None:
-        """Return the law :func:`~.laws.pd_gravity_law` (None when a subclass overrides a method)."""
+        """Return the law :func:`~.laws.pd_gravity_law` (None: a subclass overrides a method)."""
         from . import laws
 
         own = PDGravityController

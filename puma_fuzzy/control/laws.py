@@ -30,7 +30,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.stages import BAD_INPUT, OK, add_friction, gain_stage, inverse_dynamics, law_stage
-from .scheduler_kernels import block_args, block_end, blocks_accel, command_into, command_with, n_blocks
+from .scheduler_kernels import (
+    block_args,
+    block_end,
+    blocks_accel,
+    command_into,
+    command_with,
+    n_blocks,
+)
 
 __all__ = [
     "ctc_law",
@@ -61,7 +68,7 @@ def fixed_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 @gain_stage
 def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """The shared fuzzy scheduler's fused kernel (``command_into``)."""
+    """Run the shared fuzzy scheduler's fused kernel (``command_into``)."""
     N = e.size
     if command_into(F, I, e.reshape(N), ed.reshape(N), ad.reshape(N), g.reshape(3 * N)) >= 0:
         return BAD_INPUT
@@ -70,7 +77,7 @@ def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 @gain_stage
 def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """A schedule in blocks of rows (``block_args``; fuzzy blocks through the fused kernel)."""
+    """Run a schedule in blocks of rows (``block_args``; fuzzy blocks: the fused kernel)."""
     N = e.size
     ef, df, af, o = e.reshape(N), ed.reshape(N), ad.reshape(N), g.reshape(3 * N)
     for blk in range(n_blocks(I)):
@@ -85,7 +92,7 @@ def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 @law_stage
 def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
-    """Computed torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
+    """Compute the torque RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
     s = inverse_dynamics(dyn, q, v, g[0], tau)
     if s == OK and I[0]:
         s = add_friction(dyn, v, tau)
@@ -102,7 +109,9 @@ def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover 
     B, n = q.shape
     for b in range(B):
         for j in range(n):
-            tau[b, j] = g[1, b, j] * (qd[b, j] - q[b, j]) + g[2, b, j] * (vd[b, j] - v[b, j]) + tau[b, j]
+            tau[b, j] = (
+                g[1, b, j] * (qd[b, j] - q[b, j]) + g[2, b, j] * (vd[b, j] - v[b, j]) + tau[b, j]
+            )
     if I[0]:
         s = add_friction(dyn, v, tau)
     return s

@@ -32,12 +32,13 @@ from ..model.batch_dynamics import default_threads
 from ..model.dynamics import RobotDynamics
 from ..results.batch_result import METRIC_NAMES, SIGNALS, BatchInterrupted, BatchResult
 from ..results.metrics import DEFAULT_BAND, check_metric_settings, default_transient
-ENGINES = ("auto", "python", "compiled")  # deprecated: one loop runs every simulation
 from .core import Loop, chunk_steps, run_loop
 from .disturbances import MeasurementNoise, NoiseStreams, sample_disturbance
 from .measurement import Sensor
 from .pool import can_fork, run_forked, shared_empty
 from .trajectory import as_trajectory, sample_trajectory
+
+ENGINES = ("auto", "python", "compiled")  # deprecated: one loop runs every simulation
 
 __all__ = ["CONTROL_MODES", "DEFAULT_MAX_LOG_BYTES", "INTEGRATORS", "simulate_batch"]
 

@@ -256,9 +256,14 @@ def _copy_logs(
             arr[d0:d1] = buf[name][a0:a1:step]
 
 
-def _stages(loop: Loop) -> tuple[stages.LawStage, stages.DynamicsStage, stages.DynamicsStage, list[int]]:
-    """The controller's law stage (its Python ``command`` as a callback when it gives none),
-    its model's and the plants' dynamics stages, and the callback slots to release."""
+def _stages(
+    loop: Loop,
+) -> tuple[stages.LawStage, stages.DynamicsStage, stages.DynamicsStage, list[int]]:
+    """Return the controller's law stage, its model's and the plants' dynamics stages.
+
+    The law stage is the controller's Python ``command`` as a callback when it gives none;
+    also returned: the callback slots to release.
+    """
     ctrl = loop.controller
     law = ctrl.law_stage(loop.n_rows)
     slots: list[int] = []
@@ -307,8 +312,14 @@ def _drive(
     grid = kernel.Grid(c(loop.t, dtype=float), c(loop.Qd, dtype=float), c(loop.Vd, dtype=float),
                        c(loop.Ad, dtype=float), D)  # fmt: skip
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
-    law_args = kernel.LawArgs(_param(law.F), _param(law.I, np.int64), ctrl_dyn.dyn,
-                              _param(law.gains_F), _param(law.gains_I, np.int64), c(lim))  # fmt: skip
+    law_args = kernel.LawArgs(
+        _param(law.F),
+        _param(law.I, np.int64),
+        ctrl_dyn.dyn,
+        _param(law.gains_F),
+        _param(law.gains_I, np.int64),
+        c(lim),
+    )
     law_fn, gains_fn = kernel.stage_functions(law)
     q, v = loop.q0.copy(), loop.v0.copy()
     state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
@@ -382,6 +393,6 @@ def _drive(
 
 
 def _param(x: Any, dtype: Any = np.float64) -> np.ndarray:
-    """A stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
+    """Return a stage parameter as the kernel takes it: flat, contiguous, writable, of dtype."""
     out = np.array(np.asarray(x, dtype=dtype).ravel(), dtype=dtype)
     return out if out.size else np.zeros(1, dtype)

@@ -59,8 +59,11 @@ class Grid(NamedTuple):
 
 
 class LawArgs(NamedTuple):
-    """The stages' parameters (:class:`~puma_fuzzy.sim.stages.LawStage`), the controller's
-    model (:data:`~puma_fuzzy.sim.stages.DYN`) and the torque limit (n,), inf for none."""
+    """The stages' parameters, the controller's model and the torque limit.
+
+    Parameters of :class:`~puma_fuzzy.sim.stages.LawStage`, the model as
+    :data:`~puma_fuzzy.sim.stages.DYN`, the limit (n,) N m, inf for none.
+    """
 
     F: np.ndarray
     I: np.ndarray  # noqa: E741
@@ -115,7 +118,7 @@ class SensorArgs(NamedTuple):
 
 @njit(cache=True)
 def _code(s):  # pragma: no cover - compiled
-    """The kernel's return code for a failed stage's status."""
+    """Return the kernel's code for a failed stage's status."""
     return LAW_ERROR if s == BAD_INPUT else STAGE_RAISED
 
 
@@ -156,7 +159,7 @@ def _control(t, qm, vm, ref, law_fn, gains_fn, law, g, work, tau):  # pragma: no
 
 @njit(cache=True)
 def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compiled
-    """a = the plants' acceleration under tau (+ D[i] when disturbed); x: work (B, n)."""
+    """Write a, the plants' acceleration under tau (+ D[i] when disturbed); x: work (B, n)."""
     if disturbed:
         one = D.shape[1] == 1
         for b in range(q.shape[0]):
@@ -346,7 +349,7 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
 
 
 def stage_functions(stage: Any) -> tuple[Any, Any]:
-    """The law and gain functions of a LawStage as first-class functions for :func:`advance`."""
+    """Return a LawStage's law and gain functions as first-class functions for :func:`advance`."""
     from .stages import GAINS_SIGNATURE, LAW_SIGNATURE, Stage
 
     return Stage(stage.law, LAW_SIGNATURE), Stage(stage.gains, GAINS_SIGNATURE)

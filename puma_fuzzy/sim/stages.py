@@ -100,6 +100,7 @@ class Stage(WrapperAddressProtocol):  # type: ignore[misc]
         return int(_get_wrapper_address(self.fn, self._signature))
 
     def signature(self) -> Any:
+        """Return the stage's numba signature."""
         return self._signature
 
 
@@ -186,8 +187,10 @@ def _py_friction(slot: int, v: np.ndarray, tau: np.ndarray) -> int:
     return _guarded(slot, job)
 
 
-def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: Any, tau: Any) -> int:
-    """The controller's ``command`` on copies of the kernel's arrays, and its logged gains."""
+def _py_law(
+    slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: Any, tau: Any
+) -> int:
+    """Run the controller's ``command`` on copies of the kernel's arrays; log its gains."""
 
     def job(ctrl: Any) -> None:
         command = ctrl.law()
@@ -205,7 +208,7 @@ def _py_law(slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: A
 # ---- the dynamics stage -------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
-    """out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
+    """Out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
     if ints[3] >= 0:
         with objmode(s="int64"):
@@ -216,14 +219,17 @@ def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     step = n * 8
     for b in range(B):
         off = b * step
-        native.call_rnea(ints[0], handles[0] if one else handles[b], q.ctypes.data + off,
-                         v.ctypes.data + off, a.ctypes.data + off, out.ctypes.data + off)  # fmt: skip
+        h = handles[0] if one else handles[b]
+        native.call_rnea(
+            ints[0], h, q.ctypes.data + off, v.ctypes.data + off, a.ctypes.data + off,
+            out.ctypes.data + off,
+        )  # fmt: skip
     return OK
 
 
 @njit(cache=True, error_model="numpy")
 def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
-    """out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
+    """Out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
     ints, handles, Fv, Fc = dyn
     if ints[3] >= 0:
         with objmode(s="int64"):
@@ -243,7 +249,7 @@ def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def add_friction(dyn, v, tau):  # pragma: no cover - compiled
-    """tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
+    """Tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
     ints, _, Fv, Fc = dyn
     if ints[3] >= 0:
         with objmode(s="int64"):
@@ -266,7 +272,7 @@ class DynamicsStage:
 
     @classmethod
     def of(cls, model: Any) -> DynamicsStage:
-        """The stage of a :class:`~puma_fuzzy.contracts.Dynamics` (a callback if need be)."""
+        """Return the stage of a :class:`~puma_fuzzy.contracts.Dynamics` (a callback if need be)."""
         rows = model.native_rows()
         if not isinstance(rows, str):
             ints = np.array([rows.rnea_fn, rows.aba_fn, rows.world, -1], dtype=np.int64)
@@ -278,7 +284,7 @@ class DynamicsStage:
 
     @classmethod
     def unused(cls) -> DynamicsStage:
-        """A placeholder of the stage's types, for a law that reaches no model."""
+        """Return a placeholder of the stage's types, for a law that reaches no model."""
         z = np.zeros((1, 1))
         return cls((np.array([0, 0, 0, -1], dtype=np.int64), np.zeros(1, np.int64), z, z), None)
 
@@ -301,7 +307,7 @@ def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
 
 @law_stage
 def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
-    """The controller registered in slot I[0]: its ``command`` and ``logged_gains`` in Python."""
+    """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python."""
     with objmode(s="int64"):
         s = _py_law(I[0], t, q, v, qd, vd, ad, g, tau)
     return s
