@@ -68,3 +68,22 @@ def test_monte_carlo_counts_are_whole_numbers_in_range(puma, n_plants, extra, ma
     unc = PlantUncertainty(mass_scale=Uniform(0.9, 1.1))
     with pytest.raises(ConfigurationError, match=match):
         monte_carlo(puma, fuzzy_ctc(puma), "paper", 0.1, 1e-3, unc, n_plants, **args)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (
+            dict(arms=("kuka",)),
+            r"arms must be one or more distinct names of \['puma', 'ur5'\]; got \('kuka',\)",
+        ),
+        (dict(arms=("puma", "puma")), r"distinct names .*got \('puma', 'puma'\)"),
+        (dict(front_trials=0), "front_trials"),
+        (dict(sweep_plants=-1), "sweep_plants"),
+    ],
+)
+def test_study_settings_name_the_bad_value(kwargs, match):
+    from puma_fuzzy.studies.study import StudySettings
+
+    with pytest.raises(ConfigurationError, match=match):
+        StudySettings(**kwargs)
