@@ -26,6 +26,7 @@ from .control.controllers import (
 )
 from .control.ramp_scheduler import RampScheduler
 from .control.scheduler import FuzzyGainScheduler, paper_scheduler, zhao_scheduler
+from .control.sliding_mode import SlidingModeController, sliding_mode_ctc
 from .control.stacked import StackedController
 from .errors import (
     ConfigurationError,
@@ -58,11 +59,23 @@ from .sim.measurement import Sensor
 from .sim.scenarios import SCENARIOS, Scenario, get_scenario
 from .sim.simulate import simulate
 from .sim.stages import LawStage, gain_stage, law_stage
-from .sim.trajectory import CallableTrajectory, PaperTrajectory, QuinticTrajectory
+from .sim.trajectory import (
+    CallableTrajectory,
+    PaperTrajectory,
+    QuinticTrajectory,
+    SinusoidTrajectory,
+)
 from .studies.compare import CONTROLLERS, Comparison, compare
 from .studies.conditions import Conditions
 from .studies.cost import Cost
-from .studies.families import Family, FixedGains, FuzzyFamily, Param, RampFamily
+from .studies.families import (
+    Family,
+    FixedGains,
+    FuzzyFamily,
+    Param,
+    RampFamily,
+    SlidingModeFamily,
+)
 from .studies.monte_carlo import MonteCarloResult, monte_carlo
 from .studies.tune import Evaluation, TuningInterrupted, TuningResult, evaluate, tune
 from .studies.uncertainty import (
@@ -148,6 +161,9 @@ __all__ = [
     "MeasurementNoise",
     "Metrics",
     "Sensor",
+    "SinusoidTrajectory",
+    "SlidingModeController",
+    "SlidingModeFamily",
     "PDGravityController",
     "PaperTrajectory",
     "QuinticTrajectory",
@@ -164,6 +180,7 @@ __all__ = [
     "max_gain_ctc",
     "pd_gravity",
     "simulate",
+    "sliding_mode_ctc",
     # meshcat viewer
     "Viewer",
     "animate",

@@ -3,9 +3,9 @@
 What the loop computes is checked against a reference loop in tests/test_loop_oracle.py
 (it replaced the engine-to-engine comparisons that were here). What stays: divergence
 (raise and flag, one worker and two, across a chunk boundary), the logging variants against
-the full log, a stopped run against the full run's beginning, where the compiled step
-applies (``meta["engine"]``) and why not, a user's override running, and the streaming
-metrics against numpy on known signals.
+the full log, a stopped run against the full run's beginning, what runs compiled
+(``meta["law"]``, ``meta["plant_dynamics"]``) and why not, a user's override running, and
+the streaming metrics against numpy on known signals.
 """
 
 from __future__ import annotations

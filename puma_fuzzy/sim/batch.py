@@ -44,6 +44,8 @@ ENGINES = ("auto", "python", "compiled")  # deprecated: one loop (sim/kernel.py)
 if TYPE_CHECKING:
     from ..model.robot import Robot
 
+ENGINES = ("auto", "python", "compiled")  # deprecated: one loop runs every simulation
+
 __all__ = ["CONTROL_MODES", "DEFAULT_MAX_LOG_BYTES", "INTEGRATORS", "simulate_batch"]
 
 INTEGRATORS = ("euler", "rk4")
