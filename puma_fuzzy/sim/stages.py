@@ -39,7 +39,7 @@ from llvmlite import ir
 from numba import njit, objmode, types
 from numba.core.types.function_type import WrapperAddressProtocol
 from numba.experimental.function_type import _get_wrapper_address
-from numba.extending import intrinsic
+from numba.extending import intrinsic, typeof_impl
 
 from .._lean import lean
 from ..errors import NativeUnavailable
@@ -116,12 +116,17 @@ def law_stage(fn: Any) -> Any:
 
 
 class Stage(WrapperAddressProtocol):  # type: ignore[misc]
-    """A compiled stage as a numba first-class function of its signature."""
+    """A compiled stage as a numba first-class function of its signature.
+
+    Its numba type is made once per signature (:func:`_typeof_stage`): numba types the kernel's
+    arguments at every call, and building a function type costs about 0.15 ms.
+    """
 
     def __init__(self, fn: Any, signature: Any):
         self.fn = fn
         self._signature = signature
         self._address = int(_get_wrapper_address(fn, signature))  # numba asks at every call
+        self.numba_type = _function_type(signature)
 
     def __wrapper_address__(self) -> int:
         """Return the address of the compiled function's C wrapper."""
@@ -130,6 +135,26 @@ class Stage(WrapperAddressProtocol):  # type: ignore[misc]
     def signature(self) -> Any:
         """Return the stage's numba signature."""
         return self._signature
+
+
+_STAGE_TYPES: dict[int, tuple[Any, Any]] = {}  # id(signature) -> (signature, FunctionType)
+
+
+def _function_type(signature: Any) -> Any:
+    """Return the FunctionType of a signature, made once.
+
+    Keyed by identity: hashing a numba signature costs more than a kernel step.
+    """
+    entry = _STAGE_TYPES.get(id(signature))
+    if entry is None or entry[0] is not signature:
+        entry = _STAGE_TYPES[id(signature)] = (signature, types.FunctionType(signature))
+    return entry[1]
+
+
+@typeof_impl.register(Stage)
+def _typeof_stage(val: Stage, c: Any) -> Any:
+    """Return the numba type of a stage, made once per signature."""
+    return val.numba_type
 
 
 # ---- the callback registry ----------------------------------------------------------------
@@ -397,7 +422,19 @@ class LawStage:
     def functions(self) -> tuple[Stage, Stage]:
         """Return the law and gain functions as first-class functions of their signatures."""
         gains = no_gains if self.gains is None else self.gains
-        return Stage(self.law, LAW_SIGNATURE), Stage(gains, GAINS_SIGNATURE)
+        return _stage(self.law, LAW_SIGNATURE), _stage(gains, GAINS_SIGNATURE)
+
+
+_STAGES: dict[tuple[int, int], tuple[Any, Stage]] = {}
+
+
+def _stage(fn: Any, signature: Any) -> Stage:
+    """Return the Stage of a compiled function, made once per function (by identity)."""
+    key = (id(fn), id(signature))
+    entry = _STAGES.get(key)
+    if entry is None or entry[0] is not fn:
+        entry = _STAGES[key] = (fn, Stage(fn, signature))
+    return entry[1]
 
 
 @njit(cache=True)
