@@ -215,20 +215,20 @@ def _py_friction(slot: int, v: np.ndarray, tau: np.ndarray) -> int:
     return _guarded(slot, job)
 
 
-def _py_law(
-    slot: int, t: float, q: Any, v: Any, qd: Any, vd: Any, ad: Any, g: Any, tau: Any
-) -> int:
-    """Run the controller's ``command`` and write its torque and logged gains."""
+def _py_law(slot: int, t: float, X: np.ndarray, out: np.ndarray) -> int:
+    """Run the controller's ``command``; write its torque and logged gains.
+
+    X = (q, v, q_d, v_d, a_d), (5, B, n), a fresh copy; out = (tau, Kp, Kv), (3, B, n).
+    """
 
     def job(ctrl: Any) -> None:
-        command = ctrl.law()
-        tau[:] = command(t, q, v, qd, vd, ad)
+        out[0] = ctrl.law()(t, X[0], X[1], X[2], X[3], X[4])
         gains = ctrl.logged_gains()
         if gains is None:
-            g[1:] = np.nan
+            out[1:] = np.nan
         else:
-            g[1] = gains[0]
-            g[2] = gains[1]
+            out[1] = gains[0]
+            out[2] = gains[1]
 
     return _guarded(slot, job)
 
@@ -389,13 +389,28 @@ def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
 
 @law_stage
 def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
-    """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python."""
-    gc, tc = g.copy(), np.empty(tau.shape)
-    qc, vc, qdc, vdc, adc = q.copy(), v.copy(), qd.copy(), vd.copy(), ad.copy()
+    """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python.
+
+    Object mode gets two fresh arrays (each boxed array costs about half a microsecond, and a
+    view made without reference counts would box as its parent).
+    """
+    B, n = q.shape
+    X = np.empty((5, B, n))
+    out = np.empty((3, B, n))
+    for b in range(B):
+        for j in range(n):
+            X[0, b, j] = q[b, j]
+            X[1, b, j] = v[b, j]
+            X[2, b, j] = qd[b, j]
+            X[3, b, j] = vd[b, j]
+            X[4, b, j] = ad[b, j]
     with objmode(s="int64"):
-        s = _py_law(I[0], t, qc, vc, qdc, vdc, adc, gc, tc)
-    g[:] = gc
-    tau[:] = tc
+        s = _py_law(I[0], t, X, out)
+    for b in range(B):
+        for j in range(n):
+            tau[b, j] = out[0, b, j]
+            g[1, b, j] = out[1, b, j]
+            g[2, b, j] = out[2, b, j]
     return s
 
 
