@@ -129,6 +129,16 @@ def _worker_pids(client):
     return client.run(os.getpid)
 
 
+def _live_worker_pids(client, n, timeout=60.0):
+    """The pids of n workers that answer (a killed one may still be listed for a while)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        pids = client.run(os.getpid, on_error="ignore")
+        if len(pids) >= n or time.monotonic() > deadline:
+            return pids
+        time.sleep(0.2)
+
+
 def test_killed_worker_run_completes_bitwise(client, nominal):
     """SIGKILL one worker while it runs a chunk: dask reruns it elsewhere, same numbers."""
     n, t_final = 16, 1.5
@@ -156,7 +166,7 @@ def test_killed_worker_run_completes_bitwise(client, nominal):
     assert killed, "no worker was busy: the run finished before the kill"
     _assert_same(ref, mc)
     client.wait_for_workers(2, timeout=60)
-    assert killed["pid"] not in _worker_pids(client).values()  # it really died
+    assert killed["pid"] not in _live_worker_pids(client, 2).values()  # it really died
 
 
 def _install_fork_counter():
