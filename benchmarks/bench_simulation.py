@@ -551,7 +551,6 @@ def case_realistic(B: int, t_final: float, loop: str) -> dict:
     Both: the plants of :func:`_plants`, ZOH at 1 kHz, ``torque_limit="urdf"``, random starts
     within 9 deg, metrics only, one process (``workers=1``), as the tuner runs them.
     """
-    import math
 
     from puma_fuzzy.studies import study
     from puma_fuzzy.studies.families import FuzzyFamily, Param
@@ -573,19 +572,10 @@ def case_realistic(B: int, t_final: float, loop: str) -> dict:
         )  # fmt: skip
         kp = Param(50.0, 5000.0, log=True, per_joint=True)
         fam = FuzzyFamily(Kp_min=kp, Kv_min=Param(5.0, 200.0, log=True, per_joint=True))
-        params = {}
-        for name, p in fam.space.items():  # B random candidates, as bench_tune draws them
-            shape = (B, n) if p.per_joint else (B, 1)
-            if p.step is not None:
-                m = int(math.floor((p.high - p.low) / p.step + 1e-9))
-                x = p.low + p.step * rng.integers(0, m + 1, size=shape)
-            elif p.log:
-                x = np.exp(rng.uniform(math.log(p.low), math.log(p.high), size=shape))
-            else:
-                x = rng.uniform(p.low, p.high, size=shape)
-            params[name] = np.broadcast_to(x, (B, n)).copy()
-        order = np.argsort(fam.group_key(fam.complete(params, B, n)), kind="stable")
-        params = {k: v[order] for k, v in params.items()}
+        sys.path.insert(0, HERE)
+        from bench_tune import _candidates  # B random candidates, as the tuner's batches
+
+        params = _candidates(fam, B, n, seed=7)
         ctrl = fam.build(nominal, fam.complete(params, B, n), **opts)
     else:
         raise ValueError(f"loop must be plain or realistic; got {loop!r}")

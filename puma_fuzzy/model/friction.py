@@ -16,9 +16,16 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .._lean import lean
 from ..errors import ConfigurationError
 
-__all__ = ["FRICTION_MODELS", "JointFriction", "sign_friction", "sign_friction_into"]
+__all__ = [
+    "FRICTION_MODELS",
+    "JointFriction",
+    "sign_friction",
+    "sign_friction_into",
+    "sign_friction_rows",
+]
 
 FRICTION_MODELS = ("sign", "tanh")
 
@@ -97,13 +104,20 @@ def sign_friction(fv, fc, v, tau, sign):  # pragma: no cover - compiled
 @njit(cache=True)
 def sign_friction_into(fv, fc, v, tau, sign, out):  # pragma: no cover - compiled
     """:func:`sign_friction` written into ``out`` (B, n) (which may be ``tau`` itself)."""
-    fv2 = fv.reshape(-1, v.shape[1])
-    fc2 = fc.reshape(-1, v.shape[1])
-    shared = fv2.shape[0] == 1
+    sign_friction_rows(fv.reshape(-1, v.shape[1]), fc.reshape(-1, v.shape[1]), v, tau, sign, out)
+
+
+@lean(error_model="numpy")
+def sign_friction_rows(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
+    """:func:`sign_friction_into` for coefficients already (1 or B, n): no reshape, no counts.
+
+    The simulation kernel's dynamics stage calls it every step.
+    """
+    shared = Fv.shape[0] == 1
     for b in range(v.shape[0]):
         r = 0 if shared else b
         for j in range(v.shape[1]):
             x = v[b, j]
             s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
-            f = fv2[r, j] * x + fc2[r, j] * s
+            f = Fv[r, j] * x + Fc[r, j] * s
             out[b, j] = f if tau is None else (tau[b, j] + f if sign > 0 else tau[b, j] - f)

@@ -44,6 +44,7 @@ from numba.extending import intrinsic, typeof_impl
 from .._lean import lean
 from ..errors import NativeUnavailable
 from ..model import native
+from ..model.friction import sign_friction_rows
 
 __all__ = [
     "BAD_INPUT",
@@ -278,19 +279,6 @@ def _call(typingctx, fn, slot, B, n, p1, p2, p3, p4):  # type: ignore[no-untyped
 
 
 @lean(error_model="numpy")
-def _sign_friction(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
-    """Out = tau + sign (Fv v + Fc sign(v)), (B, n); Fv, Fc (1 or B, n); out may be tau."""
-    shared = Fv.shape[0] == 1
-    for b in range(v.shape[0]):
-        r = 0 if shared else b
-        for j in range(v.shape[1]):
-            x = v[b, j]
-            s = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
-            f = Fv[r, j] * x + Fc[r, j] * s
-            out[b, j] = tau[b, j] + f if sign > 0 else tau[b, j] - f
-
-
-@lean(error_model="numpy")
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     """Out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
@@ -316,7 +304,7 @@ def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     if ints[3] >= 0:
         return _call(ints[1], ints[3], B, n, q.ctypes.data, v.ctypes.data, tau.ctypes.data,
                      out.ctypes.data)  # fmt: skip
-    _sign_friction(Fv, Fc, v, tau, -1.0, x)
+    sign_friction_rows(Fv, Fc, v, tau, -1.0, x)
     one = handles.shape[0] == 1
     step = n * 8
     for b in range(B):
@@ -334,7 +322,7 @@ def add_friction(dyn, v, tau):  # pragma: no cover - compiled
     if ints[3] >= 0:
         B, n = v.shape
         return _call(ints[4], ints[3], B, n, v.ctypes.data, tau.ctypes.data, 0, 0)
-    _sign_friction(Fv, Fc, v, tau, 1.0, tau)
+    sign_friction_rows(Fv, Fc, v, tau, 1.0, tau)
     return OK
 
 
