@@ -622,8 +622,8 @@ def scratch_size(I):
 def scratch_in(buf, I):
     """:func:`scratch` as views of buf (>= scratch_size(I) floats), without reference counts.
 
-    For callers compiled without them too (numba's ``_nrt=False``): a reference-counted
-    caller would release views it never held.
+    For callers compiled without them too (numba's ``_nrt=False``); numba refuses to return
+    these views to a reference-counted caller.
     """
     n1 = I[N_IN]
     n2 = n1 + max(I[N_SETS], 1)
