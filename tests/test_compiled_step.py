@@ -342,10 +342,6 @@ def _not_compiled(case, puma):
         return DampedSliding(puma), {}, law
     if case == "user_scheduler":
         return ComputedTorqueController(puma, scheduler=ConstantGains(300.0, 35.0)), {}, law
-    if case == "kp_scale":
-        return ctc, dict(kp_scale=np.linspace(0.8, 1.2, B)), law
-    if case == "kv_scale_fuzzy":
-        return pf.fuzzy_ctc(puma), dict(kv_scale=1.1), law
     if case in ("serial", "openmp"):
         return ctc, dict(method=case), ("plant_dynamics", STACKED.format(case))
     if case == "tanh":
@@ -356,8 +352,7 @@ def _not_compiled(case, puma):
 
 @pytest.mark.parametrize(
     "case",
-    ["user_controller", "user_scheduler", "kp_scale", "kv_scale_fuzzy",
-     "serial", "openmp", "tanh"],
+    ["user_controller", "user_scheduler", "serial", "openmp", "tanh"],
 )  # fmt: skip
 def test_a_run_with_a_python_stage_says_which_and_why(puma, plants, case):
     ctrl, kw, (key, why) = _not_compiled(case, puma)
@@ -373,6 +368,36 @@ def test_the_deprecated_engine_keyword_warns_and_changes_nothing(puma):
         with pytest.warns(DeprecationWarning, match=f"engine='{engine}' is deprecated since 0.2.0"):
             res = pf.simulate(puma, ctrl, "paper", 0.05, DT, engine=engine, **QUIET)
         np.testing.assert_array_equal(res.tau, plain.tau)
+
+
+class NumpyCTC(ComputedTorqueController):
+    """The CTC through its own numpy torque(): the kernel calls it back in Python."""
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        return super().torque(t, q, v, q_d, v_d, a_d)
+
+
+@pytest.mark.parametrize("base", ["fixed", "fuzzy"])
+@pytest.mark.parametrize(
+    "scales",
+    [dict(kp_scale="rows"), dict(kv_scale=1.1), dict(kp_scale=[1.2, 0.9, 1.0], kv_scale="rows")],
+    ids=["kp rows", "kv shared", "both"],
+)
+def test_gain_scales_run_compiled_as_the_numpy_law(puma, plants, base, scales):
+    rows = np.linspace(0.8, 1.2, B)[:, None] * np.ones(3)
+    kw = {k: rows if isinstance(v, str) else v for k, v in scales.items()}
+    sched = pf.paper_scheduler() if base == "fuzzy" else None
+    fast = ComputedTorqueController(puma, scheduler=sched) if sched else pf.classical_ctc(puma)
+    slow = NumpyCTC(puma, scheduler=sched) if sched else NumpyCTC(puma, Kp=300.0, Kv=35.0)
+    noise = pf.MeasurementNoise(std_q=1e-4, seed=3)
+    a = pf.simulate_batch(plants, fast, "paper", 0.2, DT, noise=noise, workers=2, **kw, **QUIET)
+    b = pf.simulate_batch(plants, slow, "paper", 0.2, DT, noise=noise, workers=2, **kw, **QUIET)
+    assert a.meta["law"] == "compiled" and b.meta["law"] == "python callback"
+    for name in ("q", "tau", "Kp", "Kv"):
+        x, y = getattr(a, name), getattr(b, name)
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * np.abs(y).max(), err_msg=name)
+    plain = pf.simulate_batch(plants, fast, "paper", 0.2, DT, noise=noise, workers=2, **QUIET)
+    assert np.abs(plain.Kp - a.Kp).max() > 1.0 or np.abs(plain.Kv - a.Kv).max() > 0.1
 
 
 def test_every_built_in_law_runs_compiled(puma, plants):

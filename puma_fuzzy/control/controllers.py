@@ -221,8 +221,9 @@ class ComputedTorqueController(Controller):
     def law_stage(self, n_rows: int) -> LawStage | None:
         """Return the CTC law (:func:`~.laws.ctc_law`) with fixed or scheduled gains.
 
-        None (its ``torque`` runs in Python) with gain scales, a scheduler without a gain
-        stage (:meth:`~puma_fuzzy.control.base.GainScheduler.gain_stage`), or an overridden
+        Gain scales go to the law (it rescales the gain stage's output). None (its
+        ``torque`` runs in Python) with a scheduler without a gain stage
+        (:meth:`~puma_fuzzy.control.base.GainScheduler.gain_stage`), or an overridden
         ``torque`` or ``command``.
         """
         from . import laws
@@ -230,16 +231,22 @@ class ComputedTorqueController(Controller):
         own = ComputedTorqueController
         if type(self).torque is not own.torque or type(self).command is not Controller.command:
             return None
-        if self.kp_scale is not None or self.kv_scale is not None:
-            return None
         if self.scheduler is None:
             gains = fixed_gain_stage(self.Kp, self.Kv, self.n_joints)
         else:
             gains = self.scheduler.gain_stage(n_rows)
             if gains is None:
                 return None
-        fc = np.array([int(self.friction_compensation)])
-        return LawStage(laws.ctc_law, np.zeros(1), fc, *gains, tau_limit=self.tau_limit)
+        scales, rows = np.zeros(1), 0
+        if self.kp_scale is not None or self.kv_scale is not None:
+            _, scales, layout = fixed_gain_stage(
+                np.ones(self.n_joints) if self.kp_scale is None else self.kp_scale,
+                np.ones(self.n_joints) if self.kv_scale is None else self.kv_scale,
+                self.n_joints,
+            )  # the scales in fixed_gains' layout: s_p | s_v, (R, n) each
+            rows = int(layout[0])
+        ints = np.array([int(self.friction_compensation), rows])
+        return LawStage(laws.ctc_law, scales, ints, *gains, tau_limit=self.tau_limit)
 
     def describe(self) -> dict[str, Any]:
         """Return the settings as a JSON-ready dict (for result metadata)."""

@@ -15,7 +15,7 @@ Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`, flat
 Law stages write the torque, N m, before the limit:
 
 - :func:`ctc_law`: :math:`\tau = \hat M(q) g_0 + \hat C \dot q + \hat G [+ \hat F(\dot q)]`,
-  one RNEA; I = [friction compensation];
+  one RNEA; I = [friction compensation, rows of gain scales (0: none)], F = the scales;
 - :func:`pd_gravity_law`: :math:`\tau = K_p e + K_v \dot e + \hat G(q) [+ \hat F(\dot q)]`;
   I = [friction compensation];
 - :func:`sliding_mode_law`: :math:`\tau = \hat M(q)(\ddot q_d + \lambda \dot e + k\,
@@ -110,7 +110,23 @@ def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 @_lean(LAW_SIGNATURE)
 def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
-    """Compute the CTC torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)]."""
+    """Compute the CTC torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)].
+
+    I = [friction compensation, R]: with R > 0 rows of gain scales F = s_p | s_v ((R, n)
+    each), the gains become s_p Kp, s_v Kv and a_cmd = a_d + Kv e' + Kp e is formed again.
+    """
+    R = I[1]
+    if R > 0:
+        B, n = q.shape
+        off = R * n
+        for b in range(B):
+            r = b * n if R > 1 else 0
+            for j in range(n):
+                kp = F[r + j] * g[1, b, j]
+                kv = F[off + r + j] * g[2, b, j]
+                g[1, b, j] = kp
+                g[2, b, j] = kv
+                g[0, b, j] = ad[b, j] + kv * (vd[b, j] - v[b, j]) + kp * (qd[b, j] - q[b, j])
     s = inverse_dynamics(dyn, q, v, g[0], tau)
     if s == OK and I[0]:
         s = add_friction(dyn, v, tau)
