@@ -41,7 +41,7 @@ from ..sim.stages import (
     gain_stage,
     inverse_dynamics,
 )
-from .scheduler_kernels import _unpack, block_args, block_end, blocks_accel, command_with, n_blocks
+from .scheduler_kernels import block_args, block_end, blocks_accel, command_with, n_blocks
 
 __all__ = [
     "ctc_law",
@@ -73,19 +73,32 @@ def fixed_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
 
 def fuzzy_parameters(Fa: np.ndarray, Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(F, I) of :func:`fuzzy_gains` for a scheduler's packed (Fa, Ia): F = Fa | scratch."""
-    Fa, Ia = np.asarray(Fa, np.float64), np.asarray(Ia, np.int64)
-    _, Ip, _, Iv, _, _ = _unpack(Fa, Ia)
+    Ip, Iv = (np.asarray(x) for x in _systems(Ia))
     room = scratch_size(Ip) + scratch_size(Iv)
-    return np.concatenate([Fa, np.zeros(room)]), Ia
+    return np.concatenate([np.asarray(Fa, float), np.zeros(room)]), np.asarray(Ia, np.int64)
+
+
+def _systems(Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the two systems' int arrays of packed Ia = sizes(6) | Ip | Iv."""
+    d = 6 + int(Ia[3])
+    return Ia[6:d], Ia[d : d + int(Ia[4])]
 
 
 @lean(error_model="numpy")
 def _fuzzy_parts(F, I):  # pragma: no cover - compiled
-    """``scheduler_kernels._unpack`` of F = Fa | scratch, and the scratch of both systems."""
-    Fp, Ip, Fv, Iv, P, n = _unpack(F, I)
-    c = Fp.size + Fv.size + P.size
+    """``scheduler_kernels._unpack`` and the scratch of both systems, views of F (lean).
+
+    Not ``_unpack`` itself: numba compiles an unflagged callee with its caller's flags and
+    caches that version under the callee's name, so a lean caller would hand reference-counted
+    callers of ``_unpack`` a copy that does not count its views.
+    """
+    a = I[0]
+    b = a + I[1]
+    c = b + I[2]
+    d = 6 + I[3]
+    Ip, Iv = I[6:d], I[d : d + I[4]]
     m = scratch_size(Ip)
-    return Fp, Ip, Fv, Iv, P, n, scratch_in(F[c:], Ip), scratch_in(F[c + m :], Iv)
+    return F[:a], Ip, F[a:b], Iv, F[b:c], I[5], scratch_in(F[c:], Ip), scratch_in(F[c + m :], Iv)
 
 
 @_lean(GAINS_SIGNATURE)

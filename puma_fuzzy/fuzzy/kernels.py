@@ -612,7 +612,7 @@ def walk_many(F, I, W, out):
         out[i, 1] = m
 
 
-@njit(cache=True, error_model="numpy")
+@lean(error_model="numpy")
 def scratch_size(I):
     """Floats of :func:`scratch` for the system I."""
     return I[N_IN] + max(I[N_SETS], 1) + I[N_OUT] + I[MAX_CAND] + 4 * I[N_OUT] + max(I[N_GRID], 1)
