@@ -2,8 +2,12 @@
 
 For compiled code that allocates nothing and returns no new array (the simulation kernel, its
 helpers, the fuzzy engine's per-sample kernels): there, the atomic reference counts of array
-arguments and views cost more than the arithmetic. Numba compiles a function's callees with
-its flags, so everything a lean function calls is lean too (no object mode, no allocation).
+arguments and views cost more than the arithmetic.
+
+The rule (tests/test_lean_rule.py): a lean function calls only lean or inlined numba
+functions. Numba compiles an unflagged callee with its caller's flags and keeps that version,
+in memory and in the cache, for every caller; a reference-counted caller given the lean copy
+releases views it never held.
 """
 
 from __future__ import annotations
