@@ -84,7 +84,7 @@ def _systems(Ia: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return Ia[6:d], Ia[d : d + int(Ia[4])]
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def _fuzzy_parts(F, I):  # pragma: no cover - compiled
     """``scheduler_kernels._unpack`` and the scratch of both systems, views of F (lean).
 

@@ -569,7 +569,7 @@ def defuzz(F, I, W, cand, agg):
     return val, st
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def table_value(F, I, x):
     """u(x) of a tabulated one-input system (x inside the universe); (value, status).
 

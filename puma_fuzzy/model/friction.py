@@ -107,7 +107,7 @@ def sign_friction_into(fv, fc, v, tau, sign, out):  # pragma: no cover - compile
     sign_friction_rows(fv.reshape(-1, v.shape[1]), fc.reshape(-1, v.shape[1]), v, tau, sign, out)
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def sign_friction_rows(Fv, Fc, v, tau, sign, out):  # pragma: no cover - compiled
     """:func:`sign_friction_into` for coefficients already (1 or B, n): no reshape, no counts.
 

@@ -12,7 +12,7 @@ from .._lean import lean
 __all__ = ["euler_step", "inside"]
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def euler_step(q, v, a, dt, lim, qn, vn):  # pragma: no cover - compiled
     """Write v + dt a into vn and q + dt vn into qn ((B, n)); return whether all are inside lim."""
     ok = True
@@ -27,7 +27,7 @@ def euler_step(q, v, a, dt, lim, qn, vn):  # pragma: no cover - compiled
     return ok
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def inside(q, v, lim):  # pragma: no cover - compiled
     """Tell whether every |q| and |v| is below lim (NaN is not)."""
     for b in range(q.shape[0]):

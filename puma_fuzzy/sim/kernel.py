@@ -127,13 +127,13 @@ class SensorArgs(NamedTuple):
     state: np.ndarray
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _code(s):  # pragma: no cover - compiled
     """Return the kernel's code for a failed stage's status."""
     return LAW_ERROR if s == BAD_INPUT else STAGE_RAISED
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _row_into(X, i, out):  # pragma: no cover - compiled
     """Row i of a (G, n) grid into every row of out (B, n)."""
     for b in range(out.shape[0]):
@@ -141,7 +141,7 @@ def _row_into(X, i, out):  # pragma: no cover - compiled
             out[b, j] = X[i, j]
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _put(dst, row, src):  # pragma: no cover - compiled
     """dst[row] = src for dst (R, B, n), src (B, n), without a view."""
     for b in range(src.shape[0]):
@@ -149,7 +149,7 @@ def _put(dst, row, src):  # pragma: no cover - compiled
             dst[row, b, j] = src[b, j]
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _copy(dst, src):  # pragma: no cover - compiled
     """dst[:] = src, (B, n), without a view."""
     for b in range(src.shape[0]):
@@ -210,7 +210,7 @@ class Scratch(NamedTuple):
                    work(np.empty((3, B, n))))  # fmt: skip
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: no cover
     """Gains, law and torque limit at time t for the measurement (w.qm, w.vm): tau (B, n)."""
     qm, vm, qd, vd, e, ed, raw = w.qm, w.vm, w.qd, w.vd, w.e, w.ed, w.raw
@@ -232,7 +232,7 @@ def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: 
     return OK
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compiled
     """Write the plants' acceleration under tau (+ D[i] when disturbed) into a; x: work."""
     if disturbed:
@@ -244,7 +244,7 @@ def _plant(plant, q, v, tau, D, i, disturbed, x, a):  # pragma: no cover - compi
     return forward_dynamics(plant, q, v, tau, x, a)
 
 
-@lean
+@lean(error_model="numpy")
 def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a, tau,
                 r, w, stage, x):  # fmt: skip  # pragma: no cover - compiled
     """Stages 2-4 of classical RK4 from (q, v, a) of step k; the sums end in stage[3], [4].
@@ -300,7 +300,7 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
     return OK
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - compiled
     """Write q + dt/6 sum_v into qn, v + dt/6 sum_a into vn; tell whether all are inside lim."""
     h6 = dt / 6
@@ -311,7 +311,7 @@ def _rk4_finish(q, v, dt, lim, sum_v, sum_a, qn, vn):  # pragma: no cover - comp
     return inside(qn, vn, lim)
 
 
-@lean
+@lean(error_model="numpy")
 def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sensor, scratch):  # noqa: C901
     """Run steps from st = [k, row, noise cursor, euler first, any frozen, sensor first].
 

@@ -259,13 +259,13 @@ def _measure(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma:
     return qm, vm
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _measure_into(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f):  # pragma: no cover
     """:func:`_measure` written over q, v (the noisy state in, the measurement out)."""
     _measure_write(q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, q, v)
 
 
-@lean
+@lean(error_model="numpy", inline="always")
 def _measure_write(
     q, v, r, difference, alpha, Ts, first, v0, q_prev, v_f, qm, vm
 ):  # pragma: no cover

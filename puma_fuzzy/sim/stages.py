@@ -278,7 +278,7 @@ def _call(typingctx, fn, slot, B, n, p1, p2, p3, p4):  # type: ignore[no-untyped
     return sig, codegen
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     """Out (B, n) = M(q) a + C(q, v) v + G(q), N m, on the model ``dyn``; returns a status."""
     ints, handles, _, _ = dyn
@@ -296,7 +296,7 @@ def inverse_dynamics(dyn, q, v, a, out):  # pragma: no cover - compiled
     return OK
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     """Out (B, n) = ABA(q, v, tau - F(v)), rad/s^2, on the plants ``dyn``; x: work (B, n)."""
     ints, handles, Fv, Fc = dyn
@@ -315,7 +315,7 @@ def forward_dynamics(dyn, q, v, tau, x, out):  # pragma: no cover - compiled
     return OK
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def add_friction(dyn, v, tau):  # pragma: no cover - compiled
     """Tau (B, n) += F(v) of the model ``dyn`` (its friction, N m); returns a status."""
     ints, _, Fv, Fc = dyn
