@@ -13,18 +13,73 @@ matplotlib.use("Agg")
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
+# Compiled in a child while the parent builds the dynamics generator (g++, one core): numba's
+# on-disk cache then serves the kernel, its stages and the fuzzy engine to every test. The
+# child runs without the generated dynamics (PUMA_FUZZY_NATIVE=0): the compiled functions and
+# their types are the same, only the plant is reached through the Python bindings.
+_WARM_UP = """
+import numpy as np
+import puma_fuzzy as pf
+robot = pf.load_puma()
+for ctrl in (pf.fuzzy_ctc(robot), pf.classical_ctc(robot), pf.pd_gravity(robot)):
+    pf.simulate(robot, ctrl, "paper", 0.01, 1e-3, progress=False)
+pf.simulate(robot, pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, integrator="rk4", control="zoh",
+            noise=pf.MeasurementNoise(1e-4, 1e-3, seed=1), progress=False)
+pf.simulate_batch([robot, robot], pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, progress=False)
+pf.simulate(robot, pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, control="zoh", control_dt=2e-3,
+            sensor=pf.Sensor(4096, "difference", 50.0, delay=1), progress=False)
+
+
+class Own(type(pf.classical_ctc(robot))):  # a user's torque(): the Python-callback law
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        return super().torque(t, q, v, q_d, v_d, a_d)
+
+
+pf.simulate(robot, Own(robot), "paper", 0.01, 1e-3, progress=False)
+z = np.zeros((4000, 3))
+for rows in (z, z[:2]):  # the scheduler's parallel and serial kernels
+    pf.fuzzy_ctc(robot).scheduler.gains(rows, rows)
+"""
+
+
+def _start_warm_up():
+    """Start the child that fills numba's cache; None when it cannot start."""
+    import subprocess
+    import sys
+
+    import puma_fuzzy
+
+    env = {**os.environ, "PUMA_FUZZY_NATIVE": "0", "PYTHONWARNINGS": "ignore"}
+    root = os.path.dirname(os.path.dirname(puma_fuzzy.__file__))  # the package the tests import
+    code = f"import sys; sys.path.insert(0, {root!r})\n{_WARM_UP}"
+    try:
+        return subprocess.Popen([sys.executable, "-c", code], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    except OSError:
+        return None
+
+
 def pytest_sessionstart(session):
     """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
-    Without a compiler the tests that need them skip, except in CI, where that is an error.
+    Meanwhile a child compiles the kernel into numba's cache (about 45 s the first time; the
+    two overlap on 2 cores). Without a compiler the tests that need the build skip, except in
+    CI, where that is an error.
     """
     from puma_fuzzy.model import native
 
+    warm = _start_warm_up()
     try:
         native.build()
     except native.NativeBuildError:
         if IN_CI:
             raise
+    finally:
+        if warm is not None:
+            _, err = warm.communicate()
+            if warm.returncode != 0:  # the tests compile what they need themselves
+                tail = err.decode(errors="replace").strip().splitlines()[-1:]
+                print(f"conftest: the numba warm-up failed ({tail}); the tests compile instead")
 
 
 @pytest.fixture(scope="session")
