@@ -528,6 +528,8 @@ def case_batch(
         kw["noise"] = pf.MeasurementNoise(std_q=1e-4, std_v=1e-3, seed=9)  # rad, rad/s
     opts = dict(integrator=integrator, progress=False, workers=workers)
     pf.simulate_batch(plants[:8], ctrl, "paper", 1.1, 1e-3, **{**opts, "workers": 1})  # warm up
+    if workers == 1:  # one process: its memory too, as in case_single (forked workers are new)
+        pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
     t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **opts, **kw)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
@@ -608,7 +610,8 @@ def case_realistic(B: int, t_final: float, loop: str) -> dict:
         ctrl = fam.build(nominal, fam.complete(params, B, n), **opts)
     else:
         raise ValueError(f"loop must be plain or realistic; got {loop!r}")
-    pf.simulate_batch(plants, ctrl, "paper", 0.05, 1e-3, **kw)  # warm up
+    pf.simulate_batch(plants, ctrl, "paper", 0.05, 1e-3, **kw)  # load the compiled code
+    pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **kw)  # and its memory (case_single)
     t0, c0 = time.perf_counter(), _cpu()
     res = pf.simulate_batch(plants, ctrl, "paper", t_final, 1e-3, **kw)
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
