@@ -1106,8 +1106,11 @@ def _result(
     """Assemble the :class:`BatchResult` of the steps every worker wrote."""
     t, log_idx, written = settings.t, buffers.log_idx, merged.written
     m = int(np.searchsorted(log_idx, written)) if log_idx.size else 0
-    sel = log_idx[:m]
-    k = settings.stride * sel
+    # log_idx is 0, every, 2 every, ... (_buffers): the logged rows are one slice, and the
+    # reference rows a view of the sampling grid, not a copy
+    every = int(log_idx[1] - log_idx[0]) if log_idx.size > 1 else 1
+    sel = slice(0, every * (m - 1) + 1 if m else 0, every)
+    k = slice(0, settings.stride * every * (m - 1) + 1 if m else 0, settings.stride * every)
     meta = dict(run_meta)
     meta.update(merged.outcomes[0].dynamics, wall_time=merged.wall_time)  # as the workers ran
     meta["steps_per_worker"] = [max(o.written - 1, 0) for o in merged.outcomes]
