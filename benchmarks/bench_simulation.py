@@ -392,15 +392,8 @@ def case_dynamics(B: int, reps: int = 5) -> dict:
     return out
 
 
-def case_c_loop(B: int, t_final: float, log: bool) -> dict:
-    """The fixed-gain CTC step in plain C with the same generated functions (``_c_step_peer.c``).
-
-    Same plants, reference, gains, friction and integrator as ``case_batch(gains="fixed")``
-    (B > 1, metrics only) or ``case_single("fixed")`` (B = 1, every step logged); the final
-    joint angles are checked against ``simulate_batch``'s.
-    """
-    import tempfile
-
+def _c_loop_input(B: int, t_final: float, tmp: str) -> tuple[str, str, int, list, object]:
+    """Write the C loop's input file (see ``_c_step_peer.c``); return it with the library."""
     nominal, plants = _plants(B) if B > 1 else (pf.load_puma(), [pf.load_puma()])
     dyn = native.dynamics_for(nominal.model)
     N = round(t_final / 1e-3)
@@ -414,14 +407,28 @@ def case_c_loop(B: int, t_final: float, log: bool) -> dict:
         parts += [native.parameters(p.model), p.viscous_friction, p.coulomb_friction]
     parts += [np.full(n, ctrl.Kp[0] if np.ndim(ctrl.Kp) else ctrl.Kp), np.full(n, 35.0)]
     parts += [np.array([1e-3]), qd.ravel(), vd.ravel(), ad.ravel(), np.zeros(B * n)]
+    inp = os.path.join(tmp, "in.bin")
+    np.concatenate([np.ravel(x) for x in parts]).astype(np.float64).tofile(inp)
+    return inp, str(dyn.path), N, plants, ctrl
+
+
+def case_c_loop(B: int, t_final: float, log: bool) -> dict:
+    """The fixed-gain CTC step in plain C with the same generated functions (``_c_step_peer.c``).
+
+    Same plants, reference, gains, friction and integrator as ``case_batch(gains="fixed")``
+    (B > 1, metrics only) or ``case_single("fixed")`` (B = 1, every step logged); the final
+    joint angles are checked against ``simulate_batch``'s.
+    """
+    import tempfile
+
     with tempfile.TemporaryDirectory() as tmp:
-        inp, exe = os.path.join(tmp, "in.bin"), os.path.join(tmp, "c_step")
-        np.concatenate([np.ravel(x) for x in parts]).astype(np.float64).tofile(inp)
+        inp, lib, N, plants, ctrl = _c_loop_input(B, t_final, tmp)
+        exe = os.path.join(tmp, "c_step")
         subprocess.run(["cc", "-O3", "-o", exe, os.path.join(HERE, "_c_step_peer.c"), "-ldl",
                         "-lm"], check=True)  # fmt: skip
         best = 1e9
         for _ in range(3):
-            out = subprocess.run([exe, str(dyn.path), inp, str(B), str(N), str(int(log))],
+            out = subprocess.run([exe, lib, inp, str(B), str(N), str(int(log))],
                                  capture_output=True, text=True, check=True)  # fmt: skip
             secs, checksum = (float(x) for x in out.stdout.split())
             best = min(best, secs)
@@ -435,6 +442,73 @@ def case_c_loop(B: int, t_final: float, log: bool) -> dict:
         "wall_s": best,
         "checksum_rel_diff": abs(checksum - float(ours.q[-1].sum())) / abs(checksum),
     }
+
+
+def case_pairs(t_final: float, repeats: int) -> dict:
+    """Ours and the peers in ONE process, interleaved: the fuzzy run against the MuJoCo loop,
+    the fixed-gain step against the C loop (its program built as a library and called here).
+
+    On this machine a whole process runs up to about 1.6x slower or faster than the next one
+    (the same code, idle machine: its memory and placement), so a ratio of two processes
+    carries that factor; within one process it cancels. Medians of ``repeats`` interleaved
+    runs; the step of ours is the time inside the kernel (``case_single``'s ``kernel_s``).
+    """
+    import ctypes
+    import tempfile
+
+    out: dict = {"case": "pairs"}
+    fuzzy, fixed, mj, c_s = [], [], [], []
+    try:
+        import mujoco  # noqa: F401
+
+        peer = _mujoco_module()
+        peer.run(0.2, 1e-3, "fuzzy", "step12")
+        have_mujoco = True
+    except ImportError:
+        have_mujoco = False
+    with tempfile.TemporaryDirectory() as tmp:
+        inp, lib_path, N, _, _ = _c_loop_input(1, t_final, tmp)
+        so = os.path.join(tmp, "c_step.so")
+        src = os.path.join(HERE, "_c_step_peer.c")
+        cmd = ["cc", "-O3", "-shared", "-fPIC", "-Dmain=pf_c_step_main", "-o", so, src, "-ldl"]
+        subprocess.run([*cmd, "-lm"], check=True)
+        clib = ctypes.CDLL(so)
+        libc = ctypes.CDLL(None)
+        argv = (ctypes.c_char_p * 6)(*(x.encode() for x in
+                                       ("c_step", lib_path, inp, "1", str(N), "1")))  # fmt: skip
+
+        def c_loop() -> float:
+            """Run the C program once here; its printed seconds (stdout caught in a file)."""
+            path = os.path.join(tmp, "out.txt")
+            sys.stdout.flush()
+            saved = os.dup(1)
+            with open(path, "w") as fh:
+                os.dup2(fh.fileno(), 1)
+                try:
+                    clib.pf_c_step_main(6, argv)
+                    libc.fflush(None)
+                finally:
+                    os.dup2(saved, 1)
+                    os.close(saved)
+            with open(path) as fh:
+                return float(fh.read().split()[0])
+
+        c_loop()
+        for _ in range(repeats):
+            fuzzy.append(case_single("fuzzy", "euler", t_final, 1))
+            fixed.append(case_single("fixed", "euler", t_final, 1))
+            if have_mujoco:
+                mj.append(peer.run(t_final, 1e-3, "fuzzy", "step12")["steps_per_s"])
+            c_s.append(c_loop())
+    med = statistics.median
+    out["fuzzy_steps_per_s"] = med(r["steps_per_s"] for r in fuzzy)
+    out["fixed_kernel_over_c"] = med(r["kernel_s"] / c for r, c in zip(fixed, c_s, strict=True))
+    out["fixed_time_over_c"] = med(r["wall_s"] / c for r, c in zip(fixed, c_s, strict=True))
+    out["c_steps_per_s"] = med(N / c for c in c_s)
+    if mj:
+        out["mujoco_steps_per_s"] = med(mj)
+        out["fuzzy_vs_mujoco"] = med(r["steps_per_s"] / m for r, m in zip(fuzzy, mj, strict=True))
+    return out
 
 
 def case_rollout(B: int, t_final: float, threads: int = 2) -> dict:
@@ -688,6 +762,7 @@ CASES = {
     "dynamics": case_dynamics,
     "engine": case_engine,
     "c_loop": case_c_loop,
+    "pairs": case_pairs,
     "rollout": case_rollout,
     "build": case_build,
 }
@@ -931,6 +1006,16 @@ def main() -> int:
     ratios["fuzzy_vs_rtb"] = _ratio(runs, "fuzzy", "rtb", "steps_per_s")
     ratios["single_fixed_time_over_c"] = _ratio(runs, "fixed", "c_loop", "steps_per_s", invert=True)
     ratios["single_fixed_step_over_c"] = _field_ratio(runs, "fixed", "kernel_s", "c_loop", "wall_s")
+    # the same two ratios with ours and the peer in one process (case_pairs), rounds of 3
+    pair_runs = [_child("pairs", t_final=ts, repeats=3) for _ in range(rounds)]
+    pairs = [x for x in pair_runs if "fixed_kernel_over_c" in x]
+    print("  same process, interleaved (case_pairs), per round: " + "; ".join(
+        f"fuzzy {x['fuzzy_steps_per_s']:,.0f} steps/s, x MuJoCo {x.get('fuzzy_vs_mujoco', 0):.1f}, "
+        f"fixed step / C {x['fixed_kernel_over_c']:.2f}" for x in pairs))  # fmt: skip
+    for key in ("fuzzy_vs_mujoco", "fixed_kernel_over_c", "fixed_time_over_c"):
+        vals = [x[key] for x in pairs if key in x]
+        ratios["pairs_" + key] = statistics.median(vals) if vals else None
+    results += pair_runs
     firsts = [x["first_run_s"] for x in runs["fuzzy"] if "first_run_s" in x]
     ratios["single_first_run_ms"] = 1e3 * statistics.median(firsts) if firsts else None
     # the same on CPU time (less sensitive to other processes taking the cores)
@@ -1100,14 +1185,26 @@ def main() -> int:
     verdict("  single fixed gains, steps/s", single["fixed"].get(sps), None, n0)
     verdict("  C loop of the fixed-gain step, steps/s", single["c_loop"].get(sps), None, n0)
     verdict(
-        "  fixed-gain step (kernel time) / C loop time",
-        ratios["single_fixed_step_over_c"],
+        "  fixed-gain step (kernel time) / C loop, one process",
+        ratios["pairs_fixed_kernel_over_c"],
         TARGET_VS_C,
         "{:.2f}",
         higher=False,
     )
     verdict(
-        "  fixed-gain simulate() (all of it) / C loop time",
+        "  same, ours and the C loop in two processes",
+        ratios["single_fixed_step_over_c"],
+        None,
+        "{:.2f}",
+    )
+    verdict(
+        "  fixed-gain simulate() (all of it) / C loop, one process",
+        ratios["pairs_fixed_time_over_c"],
+        None,
+        "{:.2f}",
+    )
+    verdict(
+        "  same, two processes",
         ratios["single_fixed_time_over_c"],
         None,
         "{:.2f}",
@@ -1136,9 +1233,10 @@ def main() -> int:
     verdict("  same on CPU time", ratios["cpu_fuzzy_over_fixed_time"], None, "{:.2f}")
     verdict("  MuJoCo step1/step2 loop, steps/s", single["mujoco"].get(sps), None, n0)
     verdict(
-        "  fuzzy / MuJoCo step1/step2 loop (x)", ratios["fuzzy_vs_mujoco"], TARGET_VS_MUJOCO,
-        "{:.2f}",
+        "  fuzzy / MuJoCo step1/step2 loop, one process (x)", ratios["pairs_fuzzy_vs_mujoco"],
+        TARGET_VS_MUJOCO, "{:.2f}",
     )  # fmt: skip
+    verdict("  same, two processes (x)", ratios["fuzzy_vs_mujoco"], None, "{:.2f}")
     verdict("  same on CPU time (x)", ratios["cpu_fuzzy_vs_mujoco"], None, "{:.2f}")
     verdict("  MuJoCo mj_inverse + mj_step loop, steps/s", single["mujoco_inv"].get(sps), None, n0)
     verdict(
