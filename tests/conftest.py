@@ -62,13 +62,18 @@ def _start_warm_up():
 def pytest_sessionstart(session):
     """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
-    Meanwhile a child compiles the kernel into numba's cache (about 45 s the first time; the
-    two overlap on 2 cores). Without a compiler the tests that need the build skip, except in
+    Meanwhile, when the generator is to be built, a child compiles the kernel into numba's
+    cache (about 50 s the first time; the two overlap on 2 cores). Without a compiler the tests that need the build skip, except in
     CI, where that is an error.
     """
     from puma_fuzzy.model import native
+    from puma_fuzzy.model import native_cache as cache
 
-    warm = _start_warm_up()
+    try:  # a fresh machine: the generator is to be built, numba's cache is likely empty too
+        fresh = cache.damage(native.generator_path()) is not None
+    except native.NativeBuildError:
+        fresh = False
+    warm = _start_warm_up() if fresh else None
     try:
         native.build()
     except native.NativeBuildError:
