@@ -63,8 +63,8 @@ def pytest_sessionstart(session):
     """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
     Meanwhile, when the generator is to be built, a child compiles the kernel into numba's
-    cache (about 50 s the first time; the two overlap on 2 cores). Without a compiler the tests that need the build skip, except in
-    CI, where that is an error.
+    cache (about 50 s the first time; the two overlap on 2 cores). Without a compiler the
+    tests that need the build skip, except in CI, where that is an error.
     """
     from puma_fuzzy.model import native
     from puma_fuzzy.model import native_cache as cache
