@@ -54,17 +54,22 @@ def _start_warm_up():
     code = f"import sys; sys.path.insert(0, {root!r})\n{_WARM_UP}"
     try:
         return subprocess.Popen([sys.executable, "-c", code], env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
     except OSError:
         return None
+
+
+_WARMING: list = []  # the warm-up child, while it runs
 
 
 def pytest_sessionstart(session):
     """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
     Meanwhile, when the generator is to be built, a child compiles the kernel into numba's
-    cache (about 50 s the first time; the two overlap on 2 cores). Without a compiler the
-    tests that need the build skip, except in CI, where that is an error.
+    cache (about 70 s the first time): the tests start when the build is done, on the core the
+    compiler leaves, and load from the cache what the child has written by then (numba writes
+    its cache files whole). Without a compiler the tests that need the build skip, except in
+    CI, where that is an error.
     """
     from puma_fuzzy.model import native
     from puma_fuzzy.model import native_cache as cache
@@ -74,17 +79,24 @@ def pytest_sessionstart(session):
     except native.NativeBuildError:
         fresh = False
     warm = _start_warm_up() if fresh else None
+    if warm is not None:
+        _WARMING.append(warm)
     try:
         native.build()
     except native.NativeBuildError:
         if IN_CI:
             raise
-    finally:
-        if warm is not None:
-            _, err = warm.communicate()
-            if warm.returncode != 0:  # the tests compile what they need themselves
-                tail = err.decode(errors="replace").strip().splitlines()[-1:]
-                print(f"conftest: the numba warm-up failed ({tail}); the tests compile instead")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Stop the warm-up child if it still runs (a short session); say if it failed."""
+    for warm in _WARMING:
+        if warm.poll() is None:
+            warm.kill()
+            warm.wait()
+        elif warm.returncode != 0:  # the tests compiled what they needed themselves
+            print(f"conftest: the numba warm-up child exited with {warm.returncode}")
+    _WARMING.clear()
 
 
 @pytest.fixture(scope="session")
