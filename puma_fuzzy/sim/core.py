@@ -326,18 +326,13 @@ def _drive(
     law_args = kernel.LawArgs(p(law.F), p(law.I, np.int64), ctrl_dyn.dyn, p(law.gains_F),
                               p(law.gains_I, np.int64), c(lim))  # fmt: skip
     law_fn, gains_fn = law.functions()
-    # the state (9), the scratch (27) and the sensor's state (7) are (B, n) blocks of one arena
-    arena = kernel.Arena(43 * B * n + 32 * kernel.Arena.LINE)
-    take = arena.take
-    q, v = take((B, n)), take((B, n))
-    q[:] = loop.q0
-    v[:] = loop.v0
-    state = kernel.State(q, v, take((B, n)), take((B, n)), take((3, B, n)), take((B, n)),
-                         take((B, n)), diverged)  # fmt: skip
+    q, v = loop.q0.copy(), loop.v0.copy()
+    state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
+                         np.empty((B, n)), np.empty((B, n)), diverged)  # fmt: skip
     qn, vn = state.qn, state.vn
-    scratch = kernel.Scratch.of(state.g, take)
+    scratch = kernel.Scratch.of(state.g)
     log = kernel.Log(*(buf[s] for s in SIGNALS))
-    sens = take((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
+    sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
     if sensor is None:
         sensor_args = kernel.SensorArgs(False, -1.0, False, -1.0, 1.0, False, sens[0], sens)
     else:

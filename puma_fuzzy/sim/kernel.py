@@ -20,7 +20,7 @@ when a stage fails. The kernel knows no law, scheduler or robot: they come in as
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,7 +30,6 @@ from .measurement import _measure_into
 from .stages import BAD_INPUT, OK, forward_dynamics
 
 __all__ = [
-    "Arena",
     "Grid",
     "LawArgs",
     "Log",
@@ -180,14 +179,11 @@ class Work(NamedTuple):
     gf: np.ndarray
 
 
-def work(g: np.ndarray, empty: Any = np.empty) -> Work:
-    """Allocate the arrays of one control evaluation, its gains held in g (3, B, n).
-
-    ``empty(shape)`` allocates (default ``np.empty``; the driver's :class:`Arena`).
-    """
+def work(g: np.ndarray) -> Work:
+    """Allocate the arrays of one control evaluation, its gains held in g (3, B, n)."""
     B, n = g.shape[1], g.shape[2]
     N = B * n
-    qd, vd, ad, qm, vm, e, ed, raw = (empty((B, n)) for _ in range(8))
+    qd, vd, ad, qm, vm, e, ed, raw = (np.empty((B, n)) for _ in range(8))
     return Work(qd, vd, ad, qm, vm, e, ed, raw, e.reshape(N), ed.reshape(N), ad.reshape(N), g,
                 g.reshape(3 * N))  # fmt: skip
 
@@ -207,44 +203,11 @@ class Scratch(NamedTuple):
     w2: Work
 
     @classmethod
-    def of(cls, g: np.ndarray, empty: Any = np.empty) -> Scratch:
-        """Allocate the scratch of a run whose gains are held in g (3, B, n) (with ``empty``)."""
+    def of(cls, g: np.ndarray) -> Scratch:
+        """Allocate the scratch of a run whose gains are held in g (3, B, n)."""
         B, n = g.shape[1], g.shape[2]
-        return cls(empty((B, n)), empty((B, n)), empty((6, B, n)), work(g, empty),
-                   work(empty((3, B, n)), empty))  # fmt: skip
-
-
-class Arena:
-    """The kernel's small per-run arrays as views of one buffer, each on its own cache lines.
-
-    Their places relative to each other are then fixed: allocated one by one, they land
-    wherever the heap has room, and some layouts (measured: about half the processes, and
-    within a process after other allocations) make the step up to 1.7x slower, the same
-    arithmetic on the same data. ``take(shape)`` hands out zeroed float64 arrays, C-contiguous.
-    """
-
-    LINE = 8  # float64s per 64-byte cache line
-
-    def __init__(self, n_floats: int):
-        raw = np.zeros(n_floats + 2 * self.LINE)
-        skip = (-raw.ctypes.data // 8) % self.LINE  # the first whole cache line
-        self._buf = raw[skip : skip + n_floats + self.LINE]
-        self._pos = 0
-
-    def take(self, shape: tuple[int, ...]) -> np.ndarray:
-        """Return a zeroed (shape) float64 view, starting on a cache line.
-
-        Raises:
-            MemoryError: the arena is full (its size was counted wrong: a bug).
-
-        """
-        k = int(np.prod(shape))
-        end = self._pos + k
-        if end > self._buf.size:
-            raise MemoryError(f"the kernel's arena ({self._buf.size} floats) is full")
-        out = self._buf[self._pos : end].reshape(shape)
-        self._pos = end + (-end) % self.LINE
-        return out
+        return cls(np.empty((B, n)), np.empty((B, n)), np.empty((6, B, n)), work(g),
+                   work(np.empty((3, B, n))))  # fmt: skip
 
 
 @lean(error_model="numpy", inline="always")
