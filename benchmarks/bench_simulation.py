@@ -705,6 +705,18 @@ def case_realistic(B: int, t_final: float, loop: str) -> dict:
     }
 
 
+def case_realistic_pair(B: int, t_final: float, repeats: int) -> dict:
+    """:func:`case_realistic`'s two loops in ONE process, interleaved (see :func:`case_pairs`):
+    the median over ``repeats`` of realistic / plain plant-steps/s."""
+    ratios = []
+    for _ in range(repeats):
+        plain = case_realistic(B, t_final, "plain")["plant_steps_per_s"]
+        real = case_realistic(B, t_final, "realistic")["plant_steps_per_s"]
+        ratios.append(real / plain)
+    return {"case": f"realistic_pair_B{B}", "realistic_vs_plain": statistics.median(ratios),
+            "all_ratios": ratios}  # fmt: skip
+
+
 def case_engine(B: int) -> dict:
     import numpy as np
     import pinocchio as pin
@@ -759,6 +771,7 @@ CASES = {
     "breakdown": case_breakdown,
     "batch": case_batch,
     "realistic": case_realistic,
+    "realistic_pair": case_realistic_pair,
     "dynamics": case_dynamics,
     "engine": case_engine,
     "c_loop": case_c_loop,
@@ -1131,6 +1144,13 @@ def main() -> int:
     for med in small.values():
         results.append(med)
         _print_median(med, "plant_steps_per_s")
+    rpairs = [_child("realistic_pair", B=192, t_final=t_small, repeats=3)
+              for _ in range(small_rounds)]  # fmt: skip
+    rvals = [x["realistic_vs_plain"] for x in rpairs if "realistic_vs_plain" in x]
+    ratios["realistic_vs_plain_one_process"] = statistics.median(rvals) if rvals else None
+    print("  realistic / plain in one process, interleaved (per round): "
+          + ", ".join(f"{x:.2f}" for x in rvals))  # fmt: skip
+    results += rpairs
 
     # ---- 4. engine -------------------------------------------------------------------------
     print(f"engine (forward dynamics of {B} distinct plants, one step):")
@@ -1331,11 +1351,12 @@ def main() -> int:
         higher=False,
     )
     verdict(
-        "  realistic loop / plain fuzzy, same options (x)",
-        ratios["realistic_vs_plain"],
+        "  realistic loop / plain fuzzy, same options, one process",
+        ratios["realistic_vs_plain_one_process"],
         TARGET_REALISTIC,
         "{:.2f}",
     )
+    verdict("  same, two processes", ratios["realistic_vs_plain"], None, "{:.2f}")
     verdict("  realistic loop / plain fuzzy B=192 (x)", ratios["realistic_vs_plain_default"], None,
             "{:.2f}")  # fmt: skip
     verdict(
