@@ -1106,11 +1106,12 @@ def _result(
     """Assemble the :class:`BatchResult` of the steps every worker wrote."""
     t, log_idx, written = settings.t, buffers.log_idx, merged.written
     m = int(np.searchsorted(log_idx, written)) if log_idx.size else 0
-    # log_idx is 0, every, 2 every, ... (_buffers): the logged rows are one slice, and the
-    # reference rows a view of the sampling grid, not a copy
-    every = int(log_idx[1] - log_idx[0]) if log_idx.size > 1 else 1
-    sel = slice(0, every * (m - 1) + 1 if m else 0, every)
-    k = slice(0, settings.stride * every * (m - 1) + 1 if m else 0, settings.stride * every)
+    # log_idx = 0, every, 2 every, ... (_buffers): the m logged steps are one slice of the step
+    # grid, their reference rows one slice of the sampling grid (views, not copies)
+    every, stride = settings.log_every or 1, settings.stride
+    last = every * (m - 1)  # the last logged step
+    sel = slice(0, last + 1, every) if m else slice(0, 0)
+    k = slice(0, stride * last + 1, stride * every) if m else slice(0, 0)
     meta = dict(run_meta)
     meta.update(merged.outcomes[0].dynamics, wall_time=merged.wall_time)  # as the workers ran
     meta["steps_per_worker"] = [max(o.written - 1, 0) for o in merged.outcomes]
