@@ -26,7 +26,7 @@ from ..fuzzy.kernels import T_N, defuzz, fire, scratch, table_value
 # 1 linear), kp_lo, kp_hi, kv_lo, kv_hi (output ranges of the two systems).
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def _gain(u, kmin, kmax, mapping, lo, hi):
     if mapping == 0:
         r = abs(u) / hi
@@ -269,13 +269,13 @@ def pack_blocks(blocks: list, B: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     return Fo, Io
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def n_blocks(I):
     """Return the number of blocks of a packed schedule."""
     return I[0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def block_args(F, I, k, e, ed, adf, o):
     """Block k of a packed schedule on flat e, ed, adf (N,), o (3 N,) = a_cmd, Kp, Kv.
 
@@ -329,7 +329,7 @@ def block_args(F, I, k, e, ed, adf, o):
     return True, Fp, Ip, Fv, Iv, P, n, scratch(Ip), scratch(Iv), es, ds, adf[s:t], ok
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def block_end(F, I, k, ok, o):
     """Write the gains of fuzzy block k from the kernel's output ok (3 m,) into o (3 N,)."""
     N = o.size // 3
@@ -351,7 +351,7 @@ def block_end(F, I, k, ok, o):
             o[2 * N + s + x] = lo + (R[5 * m + x] - lo) * ok[2 * m + x]
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def blocks_accel(e, ed, adf, o):
     """a_cmd = a_d + Kv e' + Kp e (the CTC command of every block) into o[:N]."""
     N = e.size

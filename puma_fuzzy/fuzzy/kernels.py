@@ -612,13 +612,13 @@ def walk_many(F, I, W, out):
         out[i, 1] = m
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def scratch_size(I):
     """Floats of :func:`scratch` for the system I."""
     return I[N_IN] + max(I[N_SETS], 1) + I[N_OUT] + I[MAX_CAND] + 4 * I[N_OUT] + max(I[N_GRID], 1)
 
 
-@lean(error_model="numpy")
+@lean(error_model="numpy", inline="always")
 def scratch_in(buf, I):
     """:func:`scratch` as views of buf (>= scratch_size(I) floats), without reference counts.
 

@@ -296,7 +296,7 @@ _SUMS = (
 )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _max_nan(a, b):  # pragma: no cover - compiled
     """np.maximum(a, b): NaN when either is NaN."""
     if a != a or b != b:
