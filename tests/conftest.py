@@ -99,6 +99,27 @@ def pytest_sessionfinish(session, exitstatus):
     _WARMING.clear()
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _module_chunk_length(request):
+    """A module that sets ``CHUNK_MAX`` runs with chunks of at most that many steps.
+
+    Single runs take chunks of up to 10 000 steps (``sim.core.CHUNK_MAX``); the tests of
+    what crosses a chunk boundary (control updates, noise blocks, the sensor state, a stop at
+    a boundary) use short runs with 1000-step chunks instead.
+    """
+    from puma_fuzzy.sim import core
+
+    steps = getattr(request.module, "CHUNK_MAX", None)
+    if steps is None:
+        yield
+        return
+    default, core.CHUNK_MAX = core.CHUNK_MAX, int(steps)
+    try:
+        yield
+    finally:
+        core.CHUNK_MAX = default
+
+
 @pytest.fixture(scope="session")
 def native_lib():
     """The Puma's generated dynamics, or skip (never in CI: see pytest_sessionstart)."""

@@ -35,6 +35,7 @@ pytestmark = pytest.mark.usefixtures("native_lib")
 B = 5  # plants of a batch: 2 workers take rows 0..2 (3) and 3..4 (2)
 DT = 1e-3  # s
 T_FINAL = 0.257  # s: N = 257 steps, one chunk
+CHUNK_MAX = 1000  # steps per chunk in this module (conftest): the runs cross chunk boundaries
 T_LONG = 2.357  # s: N = 2357 steps, chunks of 1000, 1000 and 357 (chunk_steps(B) for B <= 200)
 HOLD = 5  # control period of the ZOH runs, in steps
 TIGHT = [30.0, 100.0, 10.0]  # N m: binds for every controller here

@@ -19,6 +19,7 @@ from puma_fuzzy.results.batch_result import METRIC_NAMES
 from puma_fuzzy.results.metrics import MetricsAccumulator
 from puma_fuzzy.sim import core
 
+CHUNK_MAX = 1000  # steps per chunk in this module (conftest): the runs cross chunk boundaries
 T_FINAL, DT = 3.0, 1e-3  # 3 chunks of 1000 steps (chunk_steps(B) for small B)
 STAGES = (
     "prepare_start",

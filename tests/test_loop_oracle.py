@@ -34,6 +34,7 @@ from tests.reference_loop import FixedGainCTC, bound, noise_of, reference_run
 
 DT = 1e-3  # s: 1 kHz
 T_RUN = 0.12  # s: N = 120 steps
+CHUNK_MAX = 1000  # steps per chunk in this module (conftest): the runs cross chunk boundaries
 T_LONG = 1.1  # s: N = 1100 steps, chunks of 1000 and 100 steps
 B = 3  # plants of a batch
 HOLD = 3  # control period of the ZOH cases, in steps

@@ -44,15 +44,21 @@ from . import kernel, stages
 from .disturbances import NoiseStreams
 from .measurement import SensorState
 
-__all__ = ["CHUNK", "Loop", "chunk_steps", "run_loop"]
+__all__ = ["CHUNK", "CHUNK_MAX", "Loop", "chunk_steps", "run_loop"]
 
 CHUNK = 100  # fewest steps per chunk: metrics reduction, log copy, progress, Ctrl-C checks
+CHUNK_MAX = 10_000  # most steps per chunk: a progress tick and a stop check at least this often
 CHUNK_ROWS = 200_000  # steps x rows per chunk at most: 6 signal buffers of about 5 MB each
 
 
 def chunk_steps(B: int) -> int:
-    """Return the steps per chunk for B rows: 1000 for small batches, down to :data:`CHUNK`."""
-    return max(CHUNK, min(1000, CHUNK_ROWS // max(B, 1)))
+    """Return the steps per chunk for B rows: CHUNK_ROWS / B, within CHUNK..CHUNK_MAX.
+
+    A chunk costs a Python flush (metrics, log copy, progress) of about 0.1 ms, so a single
+    run takes long chunks (10 000 steps: one flush per 10 s at 1 kHz); big batches take short
+    ones, which bound the chunk buffers' memory.
+    """
+    return max(CHUNK, min(CHUNK_MAX, CHUNK_ROWS // max(B, 1)))
 
 
 @dataclass(frozen=True, eq=False)
