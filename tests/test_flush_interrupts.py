@@ -67,6 +67,8 @@ def _inject(monkeypatch: pytest.MonkeyPatch, stage: str, at_call: int) -> dict[s
 
     monkeypatch.setattr(core, "MetricsAccumulator", Faulty)
     monkeypatch.setattr(core, "_copy_logs", faulty_copy)
+    if stage.startswith("logs"):  # a full float64 log is written in place: copy it instead
+        monkeypatch.setattr(core, "_direct_logs", lambda *args: frozenset())
     return state
 
 

@@ -151,8 +151,9 @@ def run_loop(
     stride = 2 if loop.rk4 else 1
     log_idx = loop.log_idx
     C = loop.chunk or chunk_steps(B)
-    buf = {s: np.empty((C + 1, B, n)) for s in SIGNALS}
-    bq, btau = buf["q"], buf["tau"]
+    direct = _direct_logs(logs, log_idx, loop.N)
+    # the chunk's rows: a view of the log where it is written in place, else a buffer
+    buf = {s: logs[s][: C + 1] if s in direct else np.empty((C + 1, B, n)) for s in SIGNALS}
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
     diverged = np.zeros(B, bool)
     t_div = np.full(B, np.inf)
@@ -173,10 +174,11 @@ def run_loop(
         if k_last <= acc.mark or rows < 1:
             return
         first = acc.mark < 0
-        E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - bq[:rows]
-        pending = acc.prepare(t[s0 : k_last + 1], E, btau[:rows], first, mark=k_last)
-        if logs:
-            _copy_logs(logs, buf, log_idx, s0 if first else s0 + 1, s0, k_last)
+        E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - buf["q"][:rows]
+        pending = acc.prepare(t[s0 : k_last + 1], E, buf["tau"][:rows], first, mark=k_last)
+        copied = {name: arr for name, arr in logs.items() if name not in direct}
+        if copied:
+            _copy_logs(copied, buf, log_idx, s0 if first else s0 + 1, s0, k_last)
         acc.commit(pending)
         tick(k_last)
 
@@ -205,8 +207,8 @@ def run_loop(
 
     law, ctrl_dyn, plant_dyn, slots = _stages(loop)
     try:
-        interrupted = _drive(loop, law, ctrl_dyn, plant_dyn, slots, sensor, buf, flush, diverge,
-                             diverged, st, stop)  # fmt: skip
+        interrupted = _drive(loop, law, ctrl_dyn, plant_dyn, slots, sensor, buf, logs, direct,
+                             flush, diverge, diverged, st, stop)  # fmt: skip
     except KeyboardInterrupt:
         if not catch_interrupt:
             raise
@@ -250,6 +252,24 @@ def _stop_here(stop: Any, k: int) -> bool:
     """
     agree = getattr(stop, "agree", None)
     return True if agree is None else bool(agree(k))
+
+
+def _direct_logs(logs: dict[str, np.ndarray], log_idx: np.ndarray, N: int) -> frozenset[str]:
+    """Return the logged signals the kernel writes in place: every step logged, float64, C order.
+
+    Their chunk rows are views of the log (chunk rows 0..C = steps s0..s0 + C), so the log
+    needs no copy; a strided, decimated or float32 log goes through a chunk buffer.
+    """
+    if log_idx.size != N + 1:
+        return frozenset()
+    return frozenset(
+        name
+        for name, arr in logs.items()
+        if arr.shape[0] == N + 1
+        and arr.dtype == np.float64
+        and arr.flags.c_contiguous
+        and arr.flags.writeable
+    )
 
 
 def _copy_logs(
@@ -299,6 +319,8 @@ def _drive(
     slots: list[int],
     sensor: Any,
     buf: dict[str, np.ndarray],
+    logs: dict[str, np.ndarray],
+    direct: frozenset[str],
     flush: Any,
     diverge: Any,
     diverged: np.ndarray,
@@ -363,8 +385,12 @@ def _drive(
         if code == kernel.CHUNK_END:
             st["written"] = k + 1
             flush(k)
-            for arr in buf.values():
-                arr[0] = arr[row]
+            for name, arr in buf.items():
+                if name in direct:  # the next chunk's rows: the log from step k on
+                    buf[name] = logs[name][k : k + C + 1]
+                else:
+                    arr[0] = arr[row]
+            log = kernel.Log(*(buf[s] for s in SIGNALS))
             st["chunk_start"] = k
             counters[1] = 0
             if k == N:
