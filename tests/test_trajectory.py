@@ -41,6 +41,24 @@ def test_paper_formula_at_arbitrary_time():
     np.testing.assert_allclose(qdeg, np.deg2rad(expected), rtol=1e-14)
 
 
+@pytest.mark.parametrize("units", ["deg", "rad"])
+def test_paper_samples_equal_numpys_evaluation_of_the_formulas_bit_for_bit(units):
+    """The compiled pass (one sincos of t and of 2t per sample) against numpy's ufuncs on
+    the paper's formulas and their derivatives: every bit, on a 10 s grid and random times."""
+    t = np.concatenate(
+        [np.linspace(0.0, 10.0, 10001), np.random.default_rng(5).uniform(-1e4, 1e4, 50_000)]
+    )
+    k = np.pi / 180.0 if units == "deg" else 1.0
+    s1, c1, s2, c2 = np.sin(t), np.cos(t), np.sin(2.0 * t), np.cos(2.0 * t)
+    expected = (
+        [3.0 + 6.0 * (s1 + s2), 2.0 + 4.0 * (c1 + s2), 4.0 + 5.0 * (s1 + c2)],
+        [6.0 * (c1 + 2.0 * c2), 4.0 * (-s1 + 2.0 * c2), 5.0 * (c1 - 2.0 * s2)],
+        [6.0 * (-s1 - 4.0 * s2), 4.0 * (-c1 - 4.0 * s2), 5.0 * (-s1 - 4.0 * c2)],
+    )
+    for got, columns in zip(PaperTrajectory(units=units)(t), expected, strict=True):
+        np.testing.assert_array_equal(got, k * np.stack(columns, -1))
+
+
 @pytest.mark.parametrize("t", [0.1, 0.7, 2.5, 5.9])
 def test_paper_derivatives_match_finite_differences(t):
     _fd_check(PaperTrajectory(units="rad"), t)

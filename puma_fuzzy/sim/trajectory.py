@@ -16,12 +16,14 @@ Values are SI (rad, rad/s, rad/s^2); degrees only where the user asks for them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .._lean import lean
 from .._validation import finite_array, grid_samples, per_joint
 from ..errors import ConfigurationError, InputError
 
@@ -91,13 +93,34 @@ class PaperTrajectory:
     def __call__(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (q_d, v_d, a_d) in rad, rad/s, rad/s^2 at time(s) ``t`` (s)."""
         tt = _time(t)
-        k = _units_scale(self.units)
-        s1, c1 = np.sin(tt), np.cos(tt)
-        s2, c2 = np.sin(2.0 * tt), np.cos(2.0 * tt)
-        q = np.stack([3.0 + 6.0 * (s1 + s2), 2.0 + 4.0 * (c1 + s2), 4.0 + 5.0 * (s1 + c2)], -1)
-        v = np.stack([6.0 * (c1 + 2.0 * c2), 4.0 * (-s1 + 2.0 * c2), 5.0 * (c1 - 2.0 * s2)], -1)
-        a = np.stack([6.0 * (-s1 - 4.0 * s2), 4.0 * (-c1 - 4.0 * s2), 5.0 * (-s1 - 4.0 * c2)], -1)
-        return k * q, k * v, k * a
+        flat = np.ascontiguousarray(tt.reshape(-1))
+        q, v, a = (np.empty((flat.size, 3)) for _ in range(3))
+        _paper_samples(flat, _units_scale(self.units), q, v, a)
+        if tt.ndim == 0:
+            return q[0], v[0], a[0]
+        return q, v, a
+
+
+@lean(error_model="numpy")
+def _paper_samples(t, k, q, v, a):  # pragma: no cover - compiled
+    """Write :class:`PaperTrajectory` at the times ``t`` (T,) into q, v, a (T, 3), times ``k``.
+
+    One pass with a sine and a cosine of t and of 2t per sample (glibc's, as numpy's), the
+    same operations in the same order as the formulas: equal to numpy's evaluation bit for bit.
+    """
+    for i in range(t.shape[0]):
+        x = t[i]
+        s1, c1 = math.sin(x), math.cos(x)
+        s2, c2 = math.sin(2.0 * x), math.cos(2.0 * x)
+        q[i, 0] = k * (3.0 + 6.0 * (s1 + s2))
+        q[i, 1] = k * (2.0 + 4.0 * (c1 + s2))
+        q[i, 2] = k * (4.0 + 5.0 * (s1 + c2))
+        v[i, 0] = k * (6.0 * (c1 + 2.0 * c2))
+        v[i, 1] = k * (4.0 * (-s1 + 2.0 * c2))
+        v[i, 2] = k * (5.0 * (c1 - 2.0 * s2))
+        a[i, 0] = k * (6.0 * (-s1 - 4.0 * s2))
+        a[i, 1] = k * (4.0 * (-c1 - 4.0 * s2))
+        a[i, 2] = k * (5.0 * (-s1 - 4.0 * c2))
 
 
 @dataclass(frozen=True)
