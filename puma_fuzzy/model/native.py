@@ -270,9 +270,14 @@ def structure_text(model: pin.Model) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _key(model: pin.Model) -> tuple[Any, ...]:
-    """Return a cheap in-process key of the structure (what :func:`structure_text` writes)."""
-    codes, parents, numbers = _structure(model)
+def _key(
+    model: pin.Model, structure: tuple[list[int], list[int], np.ndarray] | None = None
+) -> tuple[Any, ...]:
+    """Return a cheap in-process key of the structure (what :func:`structure_text` writes).
+
+    ``structure``: the model's :func:`_structure` when the caller has it already.
+    """
+    codes, parents, numbers = _structure(model) if structure is None else structure
     return tuple(codes), tuple(parents), numbers.tobytes()
 
 
@@ -433,10 +438,17 @@ def _build_library(path: Path, text: str, name: str, force: bool) -> Path:
     return cache.publish(path, produce, meta, force=force)
 
 
-def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -> GeneratedDynamics:
+def dynamics_for(
+    model: pin.Model,
+    *,
+    name: str = "robot",
+    build: bool = True,
+    structure: tuple[list[int], list[int], np.ndarray] | None = None,
+) -> GeneratedDynamics:
     """Return the generated dynamics of ``model``'s structure, loaded (built first when needed).
 
-    A damaged cached file is rebuilt (with a compiler) or refused.
+    A damaged cached file is rebuilt (with a compiler) or refused. ``structure``: the model's
+    :func:`_structure`, when the caller has computed it.
 
     Raises:
         ConfigurationError: the structure is not supported (:func:`unsupported_reason`).
@@ -446,7 +458,7 @@ def dynamics_for(model: pin.Model, *, name: str = "robot", build: bool = True) -
     reason = unsupported_reason(model)
     if reason is not None:
         raise ConfigurationError(f"no generated dynamics for this model: {reason}")
-    key = _key(model)
+    key = _key(model, structure)
     if key in _LOADED:
         return _LOADED[key]
     if key in _FAILED:
@@ -605,8 +617,8 @@ class NativeRows:
             NativeBuildError: the generated dynamics could not be had.
 
         """
-        dyn = dynamics_for(models[0], name=name or "this robot")
         first = _structure(models[0])
+        dyn = dynamics_for(models[0], name=name or "this robot", structure=first)
         distinct = {id(m): m for m in models[1:] if m is not models[0]}
         if not all(_same_structure(first, m) for m in distinct.values()):
             raise ConfigurationError(
