@@ -400,10 +400,11 @@ def _drive(
         elif code == kernel.NEED_NOISE:
             st["written"] = k
             assert noise is not None  # the kernel draws only with noise
+            m = min(block, (N - k) // hold + 1)  # no more than the run's updates left
             if hasattr(noise, "take"):  # NoiseStreams: the block in a few generator calls
-                Nq, Nv = noise.take(block)
+                Nq, Nv = noise.take(m)
             else:  # a NoiseSource's streams with next() only
-                draws = [noise.next() for _ in range(block)]
+                draws = [noise.next() for _ in range(m)]
                 Nq = c(np.stack([d[0] for d in draws]))
                 Nv = c(np.stack([d[1] for d in draws]))
             counters[2] = 0
