@@ -150,7 +150,7 @@ def run_loop(
     lim = loop.limit
     stride = 2 if loop.rk4 else 1
     log_idx = loop.log_idx
-    C = loop.chunk or chunk_steps(B)
+    C = _chunk(loop)
     direct = _direct_logs(logs, log_idx, loop.N)
     # the chunk's rows: a view of the log where it is written in place, else a buffer
     buf = {s: logs[s][: C + 1] if s in direct else np.empty((C + 1, B, n)) for s in SIGNALS}
@@ -254,6 +254,11 @@ def _stop_here(stop: Any, k: int) -> bool:
     return True if agree is None else bool(agree(k))
 
 
+def _chunk(loop: Loop) -> int:
+    """Return the steps per chunk of ``loop``: its own, else :func:`chunk_steps`; at most N."""
+    return max(1, min(loop.chunk or chunk_steps(loop.n_rows), loop.N))
+
+
 def _direct_logs(logs: dict[str, np.ndarray], log_idx: np.ndarray, N: int) -> frozenset[str]:
     """Return the logged signals the kernel writes in place: every step logged, float64, C order.
 
@@ -336,7 +341,7 @@ def _drive(
     that it crosses the chunk boundaries.
     """
     B, n = loop.q0.shape
-    N, C, hold = loop.N, loop.chunk or chunk_steps(B), loop.hold
+    N, C, hold = loop.N, _chunk(loop), loop.hold
     D = np.require(loop.D if loop.D.ndim == 3 else loop.D[:, None, :], float, ["C", "W"])
     noise = loop.noise
     block = C // hold + 1  # control updates drawn at a time
