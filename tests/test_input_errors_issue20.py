@@ -112,3 +112,9 @@ def test_a_run_larger_than_the_available_memory_is_refused_up_front(puma, monkey
         pf.simulate_batch(plants, pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)
     monkeypatch.setattr(batch, "available_memory", lambda: None)  # unknown: not checked
     pf.simulate_batch(plants[:2], pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)
+    # a run under SMALL_RUN_BYTES is not checked (no /proc/meminfo read on every single run)
+    monkeypatch.setattr(batch, "available_memory", lambda: 1)
+    assert batch.work_bytes(2, 3) < batch.SMALL_RUN_BYTES < batch.work_bytes(1000, 3)
+    pf.simulate_batch(plants[:2], pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)
+    with pytest.raises(ConfigurationError, match="of memory available"):
+        pf.simulate_batch(plants, pf.classical_ctc(puma), "paper", 0.01, 1e-3, log_every=0)

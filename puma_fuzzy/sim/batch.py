@@ -111,6 +111,11 @@ def initial_state(name: str, value: Any, B: int, n: int) -> np.ndarray:
     return arr.copy()
 
 
+#: A run that needs at most this many bytes is not checked against the memory available (it
+#: would cost a read of /proc/meminfo, about 0.1 ms, on every single run).
+SMALL_RUN_BYTES = 16 * 2**20
+
+
 def work_bytes(B: int, n: int) -> int:
     """Bytes a run of B plants of n joints holds besides its log and reference samples.
 
@@ -166,7 +171,8 @@ def _check_memory(
     grid = G * 8 * (1 + n * (3 + (B if per_plant else 1)))
     if log + grid <= budget:
         work = work_bytes(B, n)
-        free = available_memory()
+        small = log + grid + work <= SMALL_RUN_BYTES  # no need to read /proc/meminfo
+        free = None if small else available_memory()
         if free is not None and log + grid + work > free:
             raise ConfigurationError(
                 f"this run of {N:,} steps x B={B} plants x n={n} joints needs about "
