@@ -26,6 +26,13 @@ for ctrl in (pf.fuzzy_ctc(robot), pf.classical_ctc(robot), pf.pd_gravity(robot))
 pf.simulate(robot, pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, integrator="rk4", control="zoh",
             noise=pf.MeasurementNoise(1e-4, 1e-3, seed=1), progress=False)
 pf.simulate_batch([robot, robot], pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, progress=False)
+from puma_fuzzy.control.stacked import StackedScheduler  # the stages compiled at first use
+for ctrl in (
+    pf.sliding_mode_ctc(robot),
+    pf.fuzzy_ctc(robot, scheduler=pf.paper_scheduler(tabulate=False)),
+    pf.fuzzy_ctc(robot, scheduler=StackedScheduler([pf.paper_scheduler()] * 2, sizes=[1, 1])),
+):
+    pf.simulate_batch([robot, robot], ctrl, "paper", 0.01, 1e-3, progress=False)
 pf.simulate(robot, pf.fuzzy_ctc(robot), "paper", 0.01, 1e-3, control="zoh", control_dt=2e-3,
             sensor=pf.Sensor(4096, "difference", 50.0, delay=1), progress=False)
 

@@ -27,7 +27,7 @@ def _kind(decorators: list[str]) -> str | None:
     for d in decorators:
         if d.startswith("njit"):
             return "unflagged"
-        if d.startswith(("intrinsic", "gain_stage", "law_stage")):
+        if d.startswith(("intrinsic", "gain_stage", "law_stage", "_lazy_stage")):
             return "separate"
     return None
 

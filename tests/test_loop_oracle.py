@@ -415,6 +415,18 @@ def test_every_fuzzy_scheduler_runs_its_own_command(puma, plants, start, make):
     check(plants, ctrl, noise=noise, q0=q0, hold=HOLD, models=plants)
 
 
+def test_tabulated_schedulers_get_the_fast_stage_and_the_others_the_general_one(puma):
+    from puma_fuzzy.control import laws
+
+    for make, stage in [
+        (pf.paper_scheduler, laws.fuzzy_gains),
+        (lambda: pf.paper_scheduler(mode="signed"), laws.fuzzy_gains),
+        (lambda: pf.paper_scheduler(tabulate=False), laws.fuzzy_gains_general),
+        (pf.zhao_scheduler, laws.fuzzy_gains_general),  # two-input rule bases
+    ]:
+        assert pf.fuzzy_ctc(puma, scheduler=make()).law_stage(1).gains is stage
+
+
 def family_params(family, rows=B, seed=2):
     """(rows, 3) parameters drawn from the family's space; the peaks in runs of 1 and 2 rows."""
     rng = np.random.default_rng(seed)

@@ -64,11 +64,12 @@ class GainScheduler:
         Override it to hand in a schedule of one's own as a compiled function.
         """
         from . import laws
-        from .scheduler_kernels import pack_blocks
+        from .scheduler_kernels import is_tabulated, pack_blocks
 
         fused = self.compiled()
-        if fused is not None:
-            return (laws.fuzzy_gains, *laws.fuzzy_parameters(*fused))
+        if fused is not None:  # two tabulated systems (the paper's) get the lean fast stage
+            stage = laws.fuzzy_gains if is_tabulated(*fused) else laws.fuzzy_gains_general
+            return (stage, *laws.fuzzy_parameters(*fused))
         blocks = self.compiled_blocks()
         if blocks is None:
             return None

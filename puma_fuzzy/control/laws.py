@@ -1,14 +1,17 @@
 r"""The built-in control laws and gain schedules as stages of the simulation kernel.
 
-Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`); the
-controllers hand them in with their parameters (:meth:`~puma_fuzzy.control.base.Controller.
-law_stage`), and the kernel calls them at every control update.
+Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`),
+compiled (or loaded from numba's cache) at its first use; the controllers hand them in with
+their parameters (:meth:`~puma_fuzzy.control.base.Controller.law_stage`), and the kernel
+calls them at every control update.
 
 Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`, flat (3 B n,):
 
 - :func:`fixed_gains`: F = Kp | Kv, (R, n) each flat, I = [R, n] (R = 1 or B rows);
-- :func:`fuzzy_gains`: the fused kernel of a shared fuzzy scheduler, (F, I) of
-  :func:`fuzzy_parameters` (its packed arrays and room for the kernel's scratch);
+- :func:`fuzzy_gains`: the fused kernel of a shared fuzzy scheduler whose two systems are
+  tabulated one-input ones (the paper's), (F, I) of :func:`fuzzy_parameters` (its packed
+  arrays and room for the kernel's scratch); :func:`fuzzy_gains_general` the same for any
+  two Mamdani systems (the exact general path as well);
 - :func:`scheduled_gains`: a schedule in blocks of rows (fuzzy per row, ramp, stacked),
   (F, I) of :func:`~puma_fuzzy.control.scheduler_kernels.pack_blocks`.
 
@@ -36,17 +39,25 @@ from ..sim.stages import (
     GAINS_SIGNATURE,
     LAW_SIGNATURE,
     OK,
+    _lazy_stage,
     _lean,
     add_friction,
-    gain_stage,
     inverse_dynamics,
 )
-from .scheduler_kernels import block_args, block_end, blocks_accel, command_with, n_blocks
+from .scheduler_kernels import (
+    block_args,
+    block_end,
+    blocks_accel,
+    command_tabulated,
+    command_with,
+    n_blocks,
+)
 
 __all__ = [
     "ctc_law",
     "fixed_gains",
     "fuzzy_gains",
+    "fuzzy_gains_general",
     "pd_gravity_law",
     "scheduled_gains",
     "sliding_mode_law",
@@ -103,12 +114,25 @@ def _fuzzy_parts(F, I):  # pragma: no cover - compiled
 
 @_lean(GAINS_SIGNATURE)
 def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
-    """Run the shared fuzzy scheduler's fused kernel (``command_with``); F = Fa | scratch."""
+    """Run a shared fuzzy scheduler of two tabulated one-input systems (the paper's).
+
+    ``command_tabulated``; F = Fa | scratch.
+    """
+    Fp, Ip, Fv, Iv, P, n, _, _ = _fuzzy_parts(F, I)
+    return OK if command_tabulated(Fp, Ip, Fv, Iv, P, n, e, ed, ad, g) < 0 else BAD_INPUT
+
+
+@_lean(GAINS_SIGNATURE)
+def fuzzy_gains_general(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+    """Run a shared fuzzy scheduler of any two Mamdani systems.
+
+    ``command_with``: the tabulated or the exact general path; F = Fa | scratch.
+    """
     Fp, Ip, Fv, Iv, P, n, sp, sv = _fuzzy_parts(F, I)
     return OK if command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, ad, g) < 0 else BAD_INPUT
 
 
-@gain_stage
+@_lazy_stage(GAINS_SIGNATURE)
 def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
     """Evaluate a schedule in blocks of rows (``block_args``; fuzzy ones: the fused kernel)."""
     for blk in range(n_blocks(I)):

@@ -203,15 +203,37 @@ def command_parts(Fa, Ia):
 def command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, adf, o):
     """:func:`command_into` on unpacked arrays and given scratch (:func:`command_parts`)."""
     N = e.size
-    a = o[:N]
-    Kp = o[N : 2 * N]
-    Kv = o[2 * N :]
-    st, i = schedule_range_with(Fp, Ip, Fv, Iv, e, ed, P, n, Kp, Kv, 0, N, sp, sv)
-    if st != 0:
-        return 4 * i + st
+    st, i = schedule_range_with(Fp, Ip, Fv, Iv, e, ed, P, n, o[N : 2 * N], o[2 * N :], 0, N, sp, sv)
+    return _command_accel(e, ed, adf, o) if st == 0 else 4 * i + st
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def command_tabulated(Fp, Ip, Fv, Iv, P, n, e, ed, adf, o):
+    """:func:`command_with` for two tabulated one-input systems (:func:`is_tabulated`)."""
+    N = e.size
+    st, i = _tabulated_range(Fp, Ip, Fv, Iv, e, ed, P, n, o[N : 2 * N], o[2 * N :], 0, N)
+    return _command_accel(e, ed, adf, o) if st == 0 else 4 * i + st
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _command_accel(e, ed, adf, o):
+    """o[:N] = a_cmd = a_d + Kv e' + Kp e from the gains o[N:2N], o[2N:]; returns -1."""
+    N = e.size
     for j in range(N):
-        a[j] = adf[j] + Kv[j] * ed[j] + Kp[j] * e[j]
+        o[j] = adf[j] + o[2 * N + j] * ed[j] + o[N + j] * e[j]
     return -1
+
+
+def is_tabulated(Fa: np.ndarray, Ia: np.ndarray) -> bool:
+    """Tell whether both systems of a scheduler's packed (Fa, Ia) are tabulated one-input ones.
+
+    The test of :func:`schedule_range_with`'s fast path: inputs not "both", a table present.
+    """
+    a, b, c, d = int(Ia[0]), int(Ia[1]), int(Ia[2]), 6 + int(Ia[3])
+    Ip, Iv = Ia[6:d], Ia[d : d + int(Ia[4])]
+    P = Fa[a + b : a + b + c]
+    t = 6 * int(Ia[5])
+    return bool(int(P[t]) != 2 and Ip[T_N] > 0 and int(P[t + 1]) != 2 and Iv[T_N] > 0)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

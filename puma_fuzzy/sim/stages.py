@@ -82,22 +82,29 @@ GAINS_SIGNATURE = types.int64(_F1, _F1, _F1, _F1, _I1, _F1)
 LAW_SIGNATURE = types.int64(types.float64, _B2, _B2, _B2, _B2, _B2, _B3, _F1, _I1, DYN, _B2)
 
 
-def _compile(fn: Any, signature: Any, **options: Any) -> Any:
+def _compile(fn: Any, signature: Any, *, lazy: bool = False, **options: Any) -> Any:
     """Compile fn with njit(signature), cached on disk where numba can locate its source.
 
-    A file or a notebook cell; code run by ``exec`` compiles in every process.
+    A file or a notebook cell; code run by ``exec`` compiles in every process. ``lazy``: at
+    its first :class:`Stage` (for the built-in stages: a run compiles only those it uses).
     """
+    sig = None if lazy else signature
     try:
-        return njit(signature, cache=True, error_model="numpy", **options)(fn)
+        return njit(sig, cache=True, error_model="numpy", **options)(fn)  # type: ignore[call-overload]
     except RuntimeError as exc:
         if "cannot cache" not in str(exc):
             raise
-        return njit(signature, error_model="numpy", **options)(fn)
+        return njit(sig, error_model="numpy", **options)(fn)  # type: ignore[call-overload]
 
 
 def _lean(signature: Any) -> Any:
-    """Compile a built-in stage that allocates nothing, without reference counts."""
-    return lambda fn: _compile(fn, signature, _nrt=False)
+    """Compile a built-in stage that allocates nothing, without reference counts, at first use."""
+    return lambda fn: _compile(fn, signature, lazy=True, _nrt=False)
+
+
+def _lazy_stage(signature: Any) -> Any:
+    """Compile a built-in stage (reference counted) at its first use."""
+    return lambda fn: _compile(fn, signature, lazy=True)
 
 
 def gain_stage(fn: Any) -> Any:
@@ -375,7 +382,7 @@ def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
     return OK
 
 
-@law_stage
+@_lazy_stage(LAW_SIGNATURE)
 def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
     """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python.
 
