@@ -567,3 +567,20 @@ def test_nan_propagates_to_the_max_metrics(where, signal):
         assert np.isnan(got["peak_torque"][0, 0]) and np.isnan(got["rms_torque"][0, 0])
         assert np.isfinite(got["max_error"][0, 0]) and np.isfinite(got["peak_torque"][0, 1])
         assert np.isnan(got["torque_variation"][0, 0])
+
+
+def test_only_a_whole_float64_log_of_every_step_is_written_in_place():
+    """The kernel writes a log in place only where its rows are the run's own (N + 1, B, n)
+    float64 rows in C order; a worker's view of its rows, float32 or a decimated log go
+    through the chunk buffer (their numbers: the oracle tests)."""
+    from puma_fuzzy.sim.core import _direct_logs
+
+    N, n = 10, 3
+    log = np.zeros((N + 1, 4, n))
+    every = np.arange(N + 1)
+    assert _direct_logs({"q": log}, every, (N + 1, 4, n)) == {"q"}
+    assert _direct_logs({"q": log[:, 1:2]}, every, (N + 1, 1, n)) == set()  # a worker's row
+    assert _direct_logs({"q": log[:, :2]}, every, (N + 1, 2, n)) == set()
+    assert _direct_logs({"q": log}, every, (N + 1, 2, n)) == set()
+    assert _direct_logs({"q": log.astype(np.float32)}, every, (N + 1, 4, n)) == set()
+    assert _direct_logs({"q": log[::2]}, every[::2], (N + 1, 4, n)) == set()

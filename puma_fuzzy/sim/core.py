@@ -151,7 +151,7 @@ def run_loop(
     stride = 2 if loop.rk4 else 1
     log_idx = loop.log_idx
     C = _chunk(loop)
-    direct = _direct_logs(logs, log_idx, loop.N)
+    direct = _direct_logs(logs, log_idx, (loop.N + 1, B, n))
     # the chunk's rows: a view of the log where it is written in place, else a buffer
     buf = {s: logs[s][: C + 1] if s in direct else np.empty((C + 1, B, n)) for s in SIGNALS}
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
@@ -259,18 +259,21 @@ def _chunk(loop: Loop) -> int:
     return max(1, min(loop.chunk or chunk_steps(loop.n_rows), loop.N))
 
 
-def _direct_logs(logs: dict[str, np.ndarray], log_idx: np.ndarray, N: int) -> frozenset[str]:
+def _direct_logs(
+    logs: dict[str, np.ndarray], log_idx: np.ndarray, shape: tuple[int, int, int]
+) -> frozenset[str]:
     """Return the logged signals the kernel writes in place: every step logged, float64, C order.
 
-    Their chunk rows are views of the log (chunk rows 0..C = steps s0..s0 + C), so the log
-    needs no copy; a strided, decimated or float32 log goes through a chunk buffer.
+    ``shape``: (N + 1, B, n) of the run. Their chunk rows are views of the log (chunk rows
+    0..C = steps s0..s0 + C), so the log needs no copy; a strided (a worker's rows),
+    decimated or float32 log goes through a chunk buffer.
     """
-    if log_idx.size != N + 1:
+    if log_idx.size != shape[0]:
         return frozenset()
     return frozenset(
         name
         for name, arr in logs.items()
-        if arr.shape[0] == N + 1
+        if arr.shape == shape
         and arr.dtype == np.float64
         and arr.flags.c_contiguous
         and arr.flags.writeable
