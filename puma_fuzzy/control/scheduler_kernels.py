@@ -82,10 +82,10 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
     kv_in = int(P[t + 1])
     kp_map = int(P[t + 2])
     kv_map = int(P[t + 3])
-    tp = kp_in != 2 and Ip[T_N] > 0  # tabulated one-input systems (table.py)
-    tv = kv_in != 2 and Iv[T_N] > 0
+    tp = _tabulated(kp_in, Ip)
+    tv = _tabulated(kv_in, Iv)
     if tp and tv:  # the common case (the paper's scheduler): half the time of the loop below
-        return _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop)
+        return _tabulated_range_call(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop)
     j = start % n - 1  # joint index of sample i (a counter: no division per sample)
     for i in range(start, stop):
         j += 1
@@ -106,17 +106,23 @@ def schedule_range_with(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop, sp, s
     return 0, -1
 
 
-def _inline_into_the_shared_fuzzy_stage(expr, caller, callee) -> bool:  # type: ignore[no-untyped-def]
-    """Tell numba where to inline :func:`_tabulated_range`: the shared fuzzy gain stage only.
+@njit(cache=True, error_model="numpy", inline="always")
+def _tabulated(inputs, I):
+    """Tell whether a system is a tabulated one-input one (table.py): its input e or e', a table."""
+    return inputs != 2 and I[T_N] > 0
 
-    Inlined into ``control.laws.fuzzy_gains`` (the paper's scheduler) it saves 20-40 ns a
-    step; inlined into the block scheduler as well, it doubled that stage's compile time, so
-    there it stays a call.
+
+def is_tabulated(Fa: np.ndarray, Ia: np.ndarray) -> bool:
+    """Tell whether both systems of a scheduler's packed (Fa, Ia) are tabulated one-input ones.
+
+    The test of :func:`schedule_range_with`'s fast path, on :func:`_unpack`'s layout.
     """
-    return caller.func_id.func_qualname == "fuzzy_gains"
+    _, Ip, _, Iv, P, n = _unpack.py_func(Fa, Ia)
+    t = 6 * int(n)
+    return bool(_tabulated.py_func(int(P[t]), Ip) and _tabulated.py_func(int(P[t + 1]), Iv))
 
 
-@lean(error_model="numpy", inline=_inline_into_the_shared_fuzzy_stage)
+@lean(error_model="numpy", inline="always")
 def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
     """:func:`schedule_range_with` when both systems are tabulated one-input systems.
 
@@ -145,6 +151,16 @@ def _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
             return st, i
         Kv[i] = _gain(u, P[4 * n + j], P[5 * n + j], kv_map, P[t + 6], P[t + 7])
     return 0, -1
+
+
+@lean(error_model="numpy")
+def _tabulated_range_call(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop):
+    """:func:`_tabulated_range` as a call, for the general kernel and the block scheduler.
+
+    ``command_tabulated`` (the paper's scheduler) inlines the loop itself (20-40 ns a step
+    less); inlined into the block scheduler as well, it doubled that stage's compile time.
+    """
+    return _tabulated_range(Fp, Ip, Fv, Iv, ef, df, P, n, Kp, Kv, start, stop)
 
 
 @njit(cache=True, error_model="numpy")
@@ -222,18 +238,6 @@ def _command_accel(e, ed, adf, o):
     for j in range(N):
         o[j] = adf[j] + o[2 * N + j] * ed[j] + o[N + j] * e[j]
     return -1
-
-
-def is_tabulated(Fa: np.ndarray, Ia: np.ndarray) -> bool:
-    """Tell whether both systems of a scheduler's packed (Fa, Ia) are tabulated one-input ones.
-
-    The test of :func:`schedule_range_with`'s fast path: inputs not "both", a table present.
-    """
-    a, b, c, d = int(Ia[0]), int(Ia[1]), int(Ia[2]), 6 + int(Ia[3])
-    Ip, Iv = Ia[6:d], Ia[d : d + int(Ia[4])]
-    P = Fa[a + b : a + b + c]
-    t = 6 * int(Ia[5])
-    return bool(int(P[t]) != 2 and Ip[T_N] > 0 and int(P[t + 1]) != 2 and Iv[T_N] > 0)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

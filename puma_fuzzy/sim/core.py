@@ -154,6 +154,7 @@ def run_loop(
     direct = _direct_logs(logs, log_idx, (loop.N + 1, B, n))
     # the chunk's rows: a view of the log where it is written in place, else a buffer
     buf = {s: logs[s][: C + 1] if s in direct else np.empty((C + 1, B, n)) for s in SIGNALS}
+    copied = {name: arr for name, arr in logs.items() if name not in direct}  # at each flush
     acc = MetricsAccumulator(B, n, loop.band, loop.transient, float(t[0]))
     diverged = np.zeros(B, bool)
     t_div = np.full(B, np.inf)
@@ -176,7 +177,6 @@ def run_loop(
         first = acc.mark < 0
         E = Qd[stride * s0 : stride * k_last + 1 : stride, None, :] - buf["q"][:rows]
         pending = acc.prepare(t[s0 : k_last + 1], E, buf["tau"][:rows], first, mark=k_last)
-        copied = {name: arr for name, arr in logs.items() if name not in direct}
         if copied:
             _copy_logs(copied, buf, log_idx, s0 if first else s0 + 1, s0, k_last)
         acc.commit(pending)
