@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 import matplotlib
 import numpy as np
@@ -51,7 +52,6 @@ for rows in (z, z[:2]):  # the scheduler's parallel and serial kernels
 
 def _start_warm_up():
     """Start the child that fills numba's cache; None when it cannot start."""
-    import subprocess
     import sys
 
     import puma_fuzzy
@@ -77,6 +77,10 @@ def pytest_sessionstart(session):
     compiler leaves, and load from the cache what the child has written by then (numba writes
     its cache files whole). Without a compiler the tests that need the build skip, except in
     CI, where that is an error.
+
+    Under pytest-xdist (the README's command runs ``-n auto``) this runs first in the
+    controller, before any worker starts; the controller then waits for the child, so that
+    the workers load the kernel from the cache instead of each compiling it again.
     """
     from puma_fuzzy.model import native
     from puma_fuzzy.model import native_cache as cache
@@ -93,6 +97,11 @@ def pytest_sessionstart(session):
     except native.NativeBuildError:
         if IN_CI:
             raise
+    if warm is not None and session.config.pluginmanager.has_plugin("dsession"):
+        try:
+            warm.wait(timeout=300)
+        except subprocess.TimeoutExpired:  # the workers compile what they still need
+            pass
 
 
 def pytest_sessionfinish(session, exitstatus):
