@@ -1,7 +1,8 @@
 r"""The built-in control laws and gain schedules as stages of the simulation kernel.
 
-Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`),
-compiled (or loaded from numba's cache) at its first use; the controllers hand them in with
+Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`), of the
+narrow call (``gains(ctx)``, ``law(t, ctx)``: the arrays come from ``gain_args`` /
+``law_args``), compiled (or loaded from numba's cache) at its first use; the controllers hand them in with
 their parameters (:meth:`~puma_fuzzy.control.base.Controller.law_stage`), and the kernel
 calls them at every control update.
 
@@ -36,13 +37,15 @@ from .._lean import lean
 from ..fuzzy.kernels import scratch_in, scratch_size
 from ..sim.stages import (
     BAD_INPUT,
-    GAINS_SIGNATURE,
-    LAW_SIGNATURE,
+    GAINS_CALL,
+    LAW_CALL,
     OK,
     _lazy_stage,
     _lean,
     add_friction,
+    gain_args,
     inverse_dynamics,
+    law_args,
 )
 from .scheduler_kernels import (
     block_args,
@@ -64,9 +67,10 @@ __all__ = [
 ]
 
 
-@_lean(GAINS_SIGNATURE)
-def fixed_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+@_lean(GAINS_CALL)
+def fixed_gains(ctx):  # pragma: no cover - compiled
     """Kp, Kv of F (R rows each) and a_cmd = a_d + Kv e' + Kp e."""
+    e, ed, ad, F, I, g = gain_args(ctx)
     N = e.size
     R, n = I[0], I[1]
     off = R * n
@@ -112,29 +116,32 @@ def _fuzzy_parts(F, I):  # pragma: no cover - compiled
     return F[:a], Ip, F[a:b], Iv, F[b:c], I[5], scratch_in(F[c:], Ip), scratch_in(F[c + m :], Iv)
 
 
-@_lean(GAINS_SIGNATURE)
-def fuzzy_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+@_lean(GAINS_CALL)
+def fuzzy_gains(ctx):  # pragma: no cover - compiled
     """Run a shared fuzzy scheduler of two tabulated one-input systems (the paper's).
 
     ``command_tabulated``; F = Fa | scratch.
     """
+    e, ed, ad, F, I, g = gain_args(ctx)
     Fp, Ip, Fv, Iv, P, n, _, _ = _fuzzy_parts(F, I)
     return OK if command_tabulated(Fp, Ip, Fv, Iv, P, n, e, ed, ad, g) < 0 else BAD_INPUT
 
 
-@_lean(GAINS_SIGNATURE)
-def fuzzy_gains_general(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+@_lean(GAINS_CALL)
+def fuzzy_gains_general(ctx):  # pragma: no cover - compiled
     """Run a shared fuzzy scheduler of any two Mamdani systems.
 
     ``command_with``: the tabulated or the exact general path; F = Fa | scratch.
     """
+    e, ed, ad, F, I, g = gain_args(ctx)
     Fp, Ip, Fv, Iv, P, n, sp, sv = _fuzzy_parts(F, I)
     return OK if command_with(Fp, Ip, Fv, Iv, P, n, sp, sv, e, ed, ad, g) < 0 else BAD_INPUT
 
 
-@_lazy_stage(GAINS_SIGNATURE)
-def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
+@_lazy_stage(GAINS_CALL)
+def scheduled_gains(ctx):  # pragma: no cover - compiled
     """Evaluate a schedule in blocks of rows (``block_args``; fuzzy ones: the fused kernel)."""
+    e, ed, ad, F, I, g = gain_args(ctx)
     for blk in range(n_blocks(I)):
         fuzzy, Fp, Ip, Fv, Iv, P, nj, sp, sv, xe, xd, xa, xo = block_args(F, I, blk, e, ed, ad, g)
         if fuzzy:
@@ -145,13 +152,14 @@ def scheduled_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled
     return OK
 
 
-@_lean(LAW_SIGNATURE)
-def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
+@_lean(LAW_CALL)
+def ctc_law(t, ctx):  # pragma: no cover - compiled
     """Compute the CTC torque: RNEA(q, v, a_cmd) on the controller's model [+ F(v)].
 
     I = [friction compensation, R]: with R > 0 rows of gain scales F = s_p | s_v ((R, n)
     each), the gains become s_p Kp, s_v Kv and a_cmd = a_d + Kv e' + Kp e is formed again.
     """
+    q, v, qd, vd, ad, g, F, I, dyn, tau = law_args(ctx)
     R = I[1]
     if R > 0:
         B, n = q.shape
@@ -170,9 +178,10 @@ def ctc_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compi
     return s
 
 
-@_lean(LAW_SIGNATURE)
-def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
+@_lean(LAW_CALL)
+def pd_gravity_law(t, ctx):  # pragma: no cover - compiled
     """PD plus gravity: Kp e + Kv e' + G(q) [+ F(v)] (g[0], the unused a_cmd, as zeros)."""
+    q, v, qd, vd, ad, g, F, I, dyn, tau = law_args(ctx)
     z = g[0]
     for b in range(q.shape[0]):
         for j in range(q.shape[1]):
@@ -191,13 +200,14 @@ def pd_gravity_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover 
     return s
 
 
-@_lean(LAW_SIGNATURE)
-def sliding_mode_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled
+@_lean(LAW_CALL)
+def sliding_mode_law(t, ctx):  # pragma: no cover - compiled
     """Compute RNEA(q, v, a_d + lam e' + k sat(s / phi)) [+ F(v)], s = e' + lam e.
 
     F = lam | k | phi, (R, n) each flat; I = [friction compensation, R] (R = 1 or B rows).
     The acceleration is written in g[0] (its gain stage, ``no_gains``, leaves it free).
     """
+    q, v, qd, vd, ad, g, F, I, dyn, tau = law_args(ctx)
     B, n = q.shape
     R = I[1]
     off = R * n

@@ -358,15 +358,15 @@ def _drive(
     grid = kernel.Grid(c(loop.t, dtype=float), c(loop.Qd, dtype=float), c(loop.Vd, dtype=float),
                        c(loop.Ad, dtype=float), D)  # fmt: skip
     lim = np.full(n, np.inf) if law.tau_limit is None else np.asarray(law.tau_limit, float)
-    p = stages._param
-    law_args = kernel.LawArgs(p(law.F), p(law.I, np.int64), ctrl_dyn.dyn, p(law.gains_F),
-                              p(law.gains_I, np.int64), c(lim))  # fmt: skip
     law_fn, gains_fn = law.functions()
     q, v = loop.q0.copy(), loop.v0.copy()
     state = kernel.State(q, v, np.empty((B, n)), np.zeros((B, n)), np.zeros((3, B, n)),
                          np.empty((B, n)), np.empty((B, n)), diverged)  # fmt: skip
     qn, vn = state.qn, state.vn
     scratch = kernel.Scratch.of(state.g)
+    p = stages._param
+    params = (p(law.F), p(law.I, np.int64), ctrl_dyn.dyn, p(law.gains_F), p(law.gains_I, np.int64))
+    law_args = kernel.law_args(*params, c(lim), scratch)  # params and scratch outlive the run
     log = kernel.Log(*(buf[s] for s in SIGNALS))
     sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
     if sensor is None:

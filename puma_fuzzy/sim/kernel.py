@@ -27,7 +27,7 @@ import numpy as np
 from .._lean import lean
 from .integrators import euler_step, inside
 from .measurement import _measure_into
-from .stages import BAD_INPUT, OK, forward_dynamics
+from .stages import BAD_INPUT, OK, context_pointer, forward_dynamics
 
 __all__ = [
     "Grid",
@@ -39,6 +39,7 @@ __all__ = [
     "State",
     "Work",
     "advance",
+    "law_args",
     "work",
 ]
 
@@ -70,17 +71,16 @@ class Grid(NamedTuple):
 
 
 class LawArgs(NamedTuple):
-    """The controller's stages' parameters, its model and its torque limit.
+    """The controller's stage calls and its torque limit.
 
-    F, I, gains_F, gains_I of the :class:`~puma_fuzzy.sim.stages.LawStage`; dyn the
-    controller's model (:data:`~puma_fuzzy.sim.stages.DYN`); tau_limit (n,), inf for none.
+    ctx (2, :data:`~.stages.LAW_CONTEXT_SIZE`), gctx (2, :data:`~.stages.GAINS_CONTEXT_SIZE`):
+    the law's and the gain stage's call rows (:func:`~.stages.law_context`,
+    :func:`~.stages.gains_context`) on the step's :class:`Work` (row 0) and on the RK4
+    stages' (row 1); tau_limit (n,), inf for none. Built by :func:`law_args`.
     """
 
-    F: np.ndarray
-    I: np.ndarray  # noqa: E741
-    dyn: tuple
-    gains_F: np.ndarray
-    gains_I: np.ndarray
+    ctx: np.ndarray
+    gctx: np.ndarray
     tau_limit: np.ndarray
 
 
@@ -210,19 +210,34 @@ class Scratch(NamedTuple):
                    work(np.empty((3, B, n))))  # fmt: skip
 
 
+def law_args(F: np.ndarray, I: np.ndarray, dyn: tuple, gains_F: np.ndarray,  # noqa: E741
+             gains_I: np.ndarray, tau_limit: np.ndarray, scratch: Scratch) -> LawArgs:  # fmt: skip
+    """Return the stage calls of a run on its scratch; the arrays must outlive the run."""
+    from .stages import gains_context, law_context
+
+    ctx, gctx = [], []
+    for w in (scratch.w, scratch.w2):
+        ctx.append(law_context(w.qm, w.vm, w.qd, w.vd, w.ad, w.g, F, I, dyn, w.raw))
+        gctx.append(gains_context(w.ef, w.edf, w.adf, gains_F, gains_I, w.gf))
+    return LawArgs(np.stack(ctx), np.stack(gctx), tau_limit)
+
+
 @lean(error_model="numpy", inline="always")
-def _control(t, w, law_fn, gains_fn, LF, LI, dyn, GF, GI, lim, tau):  # pragma: no cover
-    """Gains, law and torque limit at time t for the measurement (w.qm, w.vm): tau (B, n)."""
+def _control(t, w, law_fn, gains_fn, ctx, gctx, lim, tau):  # pragma: no cover
+    """Gains, law and torque limit at time t for the measurement (w.qm, w.vm): tau (B, n).
+
+    ctx, gctx: the call rows of the stages on w (the law writes w.raw).
+    """
     qm, vm, qd, vd, e, ed, raw = w.qm, w.vm, w.qd, w.vd, w.e, w.ed, w.raw
     B, n = qm.shape
     for b in range(B):
         for j in range(n):
             e[b, j] = qd[b, j] - qm[b, j]
             ed[b, j] = vd[b, j] - vm[b, j]
-    s = gains_fn(w.ef, w.edf, w.adf, GF, GI, w.gf)
+    s = gains_fn(context_pointer(gctx.ctypes.data))
     if s != OK:
         return s
-    s = law_fn(t, qm, vm, qd, vd, w.ad, w.g, LF, LI, dyn, raw)
+    s = law_fn(t, context_pointer(ctx.ctypes.data))
     if s != OK:
         return s
     for b in range(B):
@@ -257,7 +272,7 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
     """
     B, n = q.shape
     Nq, Nv = noise
-    LF, LI, cdyn, GF, GI, lim = law
+    ctx, gctx, lim = law.ctx[1], law.gctx[1], law.tau_limit
     dt = cfg.dt
     i = 2 * k
     qs, vs, as_, sum_v, sum_a, tau_s = stage[0], stage[1], stage[2], stage[3], stage[4], stage[5]
@@ -285,7 +300,7 @@ def _rk4_stages(k, cfg, grid, noise, last, law_fn, gains_fn, law, plant, q, v, a
             _row_into(grid.Qd, gi, w.qd)
             _row_into(grid.Vd, gi, w.vd)
             _row_into(grid.Ad, gi, w.ad)
-            st = _control(ts, w, law_fn, gains_fn, LF, LI, cdyn, GF, GI, lim, tau_s)
+            st = _control(ts, w, law_fn, gains_fn, ctx, gctx, lim, tau_s)
             if st != OK:
                 return st
         else:
@@ -327,7 +342,7 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
     """  # pragma: no cover - compiled
     k, row, cur, euler_first, any_frozen = st[0], st[1], st[2], st[3], st[4]
     q, v, a, tau, g, qn, vn, frozen = state
-    LF, LI, cdyn, GF, GI, lim = law
+    ctx, gctx, lim = law.ctx[0], law.gctx[0], law.tau_limit
     t, Qd, Vd, Ad, D = grid
     Nq, Nv = noise
     B, n = q.shape
@@ -368,7 +383,7 @@ def advance(st, cfg, grid, noise, law_fn, gains_fn, law, plant, state, log, sens
                 _row_into(Qd, i, w.qd)
                 _row_into(Vd, i, w.vd)
                 _row_into(Ad, i, w.ad)
-                s = _control(t[k], w, law_fn, gains_fn, LF, LI, cdyn, GF, GI, lim, law_tau)
+                s = _control(t[k], w, law_fn, gains_fn, ctx, gctx, lim, law_tau)
                 if s != OK:
                     st[0], st[1], st[2], st[3] = k, row, cur, 0
                     return _code(s)

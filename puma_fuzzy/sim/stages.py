@@ -21,6 +21,15 @@ first-class functions (:class:`Stage`), so the kernel is compiled once, and cach
 law. A status is :data:`OK` (0), :data:`BAD_INPUT` (a non-finite error, say) or
 :data:`RAISED` (a Python stage raised; :func:`raised` returns the exception).
 
+The call itself is narrow: the kernel calls ``law(t, ctx)`` and ``gains(ctx)``
+(:data:`LAW_CALL`, :data:`GAINS_CALL`), ctx the address of a row of int64 that holds the
+arrays' addresses and sizes (:func:`law_context`, :func:`gains_context`). A call with the
+arrays themselves would push every array's struct fields on the stack, twice (the C wrapper,
+then the native call): about 110 words for a law, which fills the store buffer and cost 12 %
+of a single run. The built-in stages take ctx and unpack it (:func:`law_args`,
+:func:`gain_args`); a user's stage of the wide signature is inlined into a narrow adapter
+(:func:`_adapter`), compiled in each process.
+
 Python stages: a controller without a compiled law runs as :func:`python_law`, which calls
 its ``command`` (and ``logged_gains``) through numba's object mode; a model the generated
 dynamics cannot hold runs through Pinocchio's Python bindings the same way. Both are entries of
@@ -37,9 +46,11 @@ from typing import Any
 import numpy as np
 from llvmlite import ir
 from numba import njit, objmode, types
+from numba.core import cgutils
 from numba.core.types.function_type import WrapperAddressProtocol
 from numba.experimental.function_type import _get_wrapper_address
 from numba.extending import intrinsic, typeof_impl
+from numba.np.arrayobj import make_array, populate_array
 
 from .._lean import lean
 from ..errors import NativeUnavailable
@@ -49,7 +60,9 @@ from ..model.friction import sign_friction_rows
 __all__ = [
     "BAD_INPUT",
     "DYN",
+    "GAINS_CALL",
     "GAINS_SIGNATURE",
+    "LAW_CALL",
     "LAW_SIGNATURE",
     "OK",
     "RAISED",
@@ -59,8 +72,12 @@ __all__ = [
     "add_friction",
     "evaluate",
     "forward_dynamics",
+    "gain_args",
     "gain_stage",
+    "gains_context",
     "inverse_dynamics",
+    "law_args",
+    "law_context",
     "law_stage",
     "no_gains",
     "python_law",
@@ -80,6 +97,102 @@ DYN = types.Tuple((_I1, _I1, _B2, _B2))
 GAINS_SIGNATURE = types.int64(_F1, _F1, _F1, _F1, _I1, _F1)
 #: law(t, q_m, v_m, q_d, v_d, a_d, g (3, B, n), F, I, dyn, tau) -> status
 LAW_SIGNATURE = types.int64(types.float64, _B2, _B2, _B2, _B2, _B2, _B3, _F1, _I1, DYN, _B2)
+_CTX = types.CPointer(types.int64)
+#: the kernel's call of a gain stage: gains(ctx) -> status, ctx of :func:`gains_context`
+GAINS_CALL = types.int64(_CTX)
+#: the kernel's call of a law stage: law(t, ctx) -> status, ctx of :func:`law_context`
+LAW_CALL = types.int64(types.float64, _CTX)
+
+
+# ---- the narrow call: a row of addresses and sizes ------------------------------------------
+def _view_of(dtype: Any) -> Any:
+    @intrinsic
+    def view(typingctx, addr, shape):  # type: ignore[no-untyped-def]
+        """Return the C-contiguous array of ``shape`` at address ``addr`` (no owner, no count)."""
+        ndim = len(shape)
+        arrty = types.Array(dtype, ndim, "C")
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            ary = make_array(arrty)(context, builder)
+            data = builder.inttoptr(args[0], context.get_data_type(dtype).as_pointer())
+            dims = cgutils.unpack_tuple(builder, args[1], ndim)
+            size = context.get_abi_sizeof(context.get_data_type(dtype))
+            strides, acc = [], context.get_constant(types.intp, size)
+            for d in reversed(dims):
+                strides.insert(0, acc)
+                acc = builder.mul(acc, d)
+            item = context.get_constant(types.intp, size)
+            populate_array(ary, data=data, shape=dims, strides=strides, itemsize=item, meminfo=None)
+            return ary._getvalue()
+
+        return arrty(addr, shape), codegen
+
+    return view
+
+
+_f8 = _view_of(types.float64)
+_i8 = _view_of(types.int64)
+
+
+@intrinsic
+def context_pointer(typingctx, addr):  # type: ignore[no-untyped-def]
+    """Return the int64 address ``addr`` as the pointer a stage call takes."""
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], context.get_value_type(_CTX))
+
+    return _CTX(types.int64), codegen
+
+
+#: law_context: sizes B, n, len F, len I, len handles, rows and columns of Fv (Fc), then the
+#: addresses of q_m, v_m, q_d, v_d, a_d, g, F, I, ints, handles, Fv, Fc, tau
+LAW_CONTEXT_SIZE = 20
+#: gains_context: sizes B n, len F, len I, then the addresses of e, e', a_d, F, I, g
+GAINS_CONTEXT_SIZE = 9
+
+
+def law_context(qm: np.ndarray, vm: np.ndarray, qd: np.ndarray, vd: np.ndarray,
+                ad: np.ndarray, g: np.ndarray, F: np.ndarray, I: np.ndarray,  # noqa: E741
+                dyn: tuple, tau: np.ndarray) -> np.ndarray:  # fmt: skip
+    """Return the row (int64) of a law call's arrays (C-contiguous; keep them alive while used)."""
+    ints, handles, Fv, Fc = dyn
+    arrays = (qm, vm, qd, vd, ad, g, F, I, ints, handles, Fv, Fc, tau)
+    _check_contiguous(arrays)
+    B, n = qm.shape
+    sizes = [B, n, F.size, I.size, handles.size, Fv.shape[0], Fv.shape[1]]
+    return np.array(sizes + [a.ctypes.data for a in arrays], dtype=np.int64)
+
+
+def gains_context(e: np.ndarray, ed: np.ndarray, ad: np.ndarray, F: np.ndarray,
+                  I: np.ndarray, g: np.ndarray) -> np.ndarray:  # noqa: E741  # fmt: skip
+    """Return the row (int64) of a gain call's arrays, flat (B n,), g (3 B n,)."""
+    arrays = (e, ed, ad, F, I, g)
+    _check_contiguous(arrays)
+    return np.array([e.size, F.size, I.size] + [a.ctypes.data for a in arrays], dtype=np.int64)
+
+
+def _check_contiguous(arrays: tuple) -> None:
+    for a in arrays:
+        if not a.flags.c_contiguous:  # pragma: no cover - the callers make them so
+            raise ValueError("a stage's arrays must be C-contiguous")
+
+
+@lean(error_model="numpy", inline="always")
+def law_args(ctx):  # pragma: no cover - compiled
+    """Unpack a law call's ctx: (q_m, v_m, q_d, v_d, a_d, g, F, I, dyn, tau)."""
+    B, n, nF, nI, nH, R, m = ctx[0], ctx[1], ctx[2], ctx[3], ctx[4], ctx[5], ctx[6]
+    dyn = (_i8(ctx[15], (5,)), _i8(ctx[16], (nH,)), _f8(ctx[17], (R, m)), _f8(ctx[18], (R, m)))
+    return (_f8(ctx[7], (B, n)), _f8(ctx[8], (B, n)), _f8(ctx[9], (B, n)), _f8(ctx[10], (B, n)),
+            _f8(ctx[11], (B, n)), _f8(ctx[12], (3, B, n)), _f8(ctx[13], (nF,)),
+            _i8(ctx[14], (nI,)), dyn, _f8(ctx[19], (B, n)))  # fmt: skip
+
+
+@lean(error_model="numpy", inline="always")
+def gain_args(ctx):  # pragma: no cover - compiled
+    """Unpack a gain call's ctx: (e, e', a_d, F, I, g), flat."""
+    N, nF, nI = ctx[0], ctx[1], ctx[2]
+    return (_f8(ctx[3], (N,)), _f8(ctx[4], (N,)), _f8(ctx[5], (N,)), _f8(ctx[6], (nF,)),
+            _i8(ctx[7], (nI,)), _f8(ctx[8], (3 * N,)))  # fmt: skip
 
 
 def _compile(fn: Any, signature: Any, *, lazy: bool = False, **options: Any) -> Any:
@@ -108,8 +221,11 @@ def _lazy_stage(signature: Any) -> Any:
 
 
 def gain_stage(fn: Any) -> Any:
-    """Compile ``fn(e, e', a_d, F, I, g) -> status`` as a gain stage (:data:`GAINS_SIGNATURE`)."""
-    return _compile(fn, GAINS_SIGNATURE)
+    """Compile ``fn(e, e', a_d, F, I, g) -> status`` as a gain stage (:data:`GAINS_SIGNATURE`).
+
+    Inlined into the narrow adapter the kernel calls (:func:`_adapter`).
+    """
+    return _compile(fn, GAINS_SIGNATURE, inline="always")
 
 
 def law_stage(fn: Any) -> Any:
@@ -118,9 +234,10 @@ def law_stage(fn: Any) -> Any:
     :data:`LAW_SIGNATURE`: (B, n) float64 arrays, g the gain stage's (a_cmd, Kp, Kv), F and I
     the law's parameters; write the torque (N m) into tau. Reach the controller's model with
     :func:`inverse_dynamics` and :func:`add_friction` on ``dyn``; return :data:`OK` or
-    :data:`BAD_INPUT`. Cached on disk where numba can locate the source.
+    :data:`BAD_INPUT`. Cached on disk where numba can locate the source; inlined into the
+    narrow adapter the kernel calls (:func:`_adapter`, compiled in each process).
     """
-    return _compile(fn, LAW_SIGNATURE)
+    return _compile(fn, LAW_SIGNATURE, inline="always")
 
 
 class Stage(WrapperAddressProtocol):  # type: ignore[misc]
@@ -373,22 +490,24 @@ class DynamicsStage:
 
 
 # ---- the two stages every run can use -----------------------------------------------------
-@_lean(GAINS_SIGNATURE)
-def no_gains(e, ed, ad, F, I, g):  # pragma: no cover - compiled  # noqa: E741
+@_lean(GAINS_CALL)
+def no_gains(ctx):  # pragma: no cover - compiled
     """No gains: Kp, Kv logged as NaN (a Python law writes its own after this stage)."""
+    e, _, _, _, _, g = gain_args(ctx)
     N = e.size
     for i in range(N, 3 * N):
         g[i] = np.nan
     return OK
 
 
-@_lazy_stage(LAW_SIGNATURE)
-def python_law(t, q, v, qd, vd, ad, g, F, I, dyn, tau):  # pragma: no cover - compiled  # noqa: E741
+@_lazy_stage(LAW_CALL)
+def python_law(t, ctx):  # pragma: no cover - compiled
     """Run the controller of slot I[0]: its ``command`` and ``logged_gains`` in Python.
 
     Object mode gets two fresh arrays (each boxed array costs about half a microsecond, and a
     view made without reference counts would box as its parent).
     """
+    q, v, qd, vd, ad, g, _, I, _, tau = law_args(ctx)  # noqa: E741
     B, n = q.shape
     X = np.empty((5, B, n))
     out = np.empty((3, B, n))
@@ -430,31 +549,56 @@ class LawStage:
     tau_limit: np.ndarray | None = None
 
     def functions(self) -> tuple[Stage, Stage]:
-        """Return the law and gain functions as first-class functions of their signatures."""
+        """Return the law and gain functions as first-class functions of the narrow calls."""
         gains = no_gains if self.gains is None else self.gains
-        return _stage(self.law, LAW_SIGNATURE), _stage(gains, GAINS_SIGNATURE)
+        return _stage(self.law, LAW_CALL), _stage(gains, GAINS_CALL)
 
 
 _STAGES: dict[tuple[int, int], tuple[Any, Stage]] = {}
 
 
-def _stage(fn: Any, signature: Any) -> Stage:
-    """Return the Stage of a compiled function, made once per function (by identity)."""
-    key = (id(fn), id(signature))
+def _stage(fn: Any, call: Any) -> Stage:
+    """Return the Stage of a compiled function, made once per function (by identity).
+
+    A function of the narrow call (the built-in stages) is used as it is; one of the wide
+    signature (:func:`law_stage`, :func:`gain_stage`) through its :func:`_adapter`.
+    """
+    key = (id(fn), id(call))
     entry = _STAGES.get(key)
     if entry is None or entry[0] is not fn:
-        entry = _STAGES[key] = (fn, Stage(fn, signature))
+        narrow = fn.py_func.__code__.co_argcount == len(call.args)
+        entry = _STAGES[key] = (fn, Stage(fn if narrow else _adapter(fn, call), call))
     return entry[1]
 
 
+def _adapter(fn: Any, call: Any) -> Any:
+    """Compile the narrow call of a wide stage: unpack ctx, then ``fn`` (inlined).
+
+    A closure, so numba compiles it in each process (its cache key would hold the closure's
+    dispatcher, which pickles with a random id).
+    """
+    if call is LAW_CALL:
+
+        def law(t, ctx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+            q, v, qd, vd, ad, g, F, I, dyn, tau = law_args(ctx)  # noqa: E741
+            return fn(t, q, v, qd, vd, ad, g, F, I, dyn, tau)
+
+        return njit(LAW_CALL, error_model="numpy")(law)
+
+    def gains(ctx):  # type: ignore[no-untyped-def]  # pragma: no cover - compiled
+        e, ed, ad, F, I, g = gain_args(ctx)  # noqa: E741
+        return fn(e, ed, ad, F, I, g)
+
+    return njit(GAINS_CALL, error_model="numpy")(gains)
+
+
 @njit(cache=True)
-def _evaluate(law_fn, gains_fn, t, q, v, qd, vd, ad, F, I, dyn, GF, GI, g, tau):  # noqa: E741
-    """Run the gain stage, then the law, once (outside the kernel)."""  # pragma: no cover
-    N = q.size
-    s = gains_fn((qd - q).reshape(N), (vd - v).reshape(N), ad.reshape(N), GF, GI, g.reshape(3 * N))
+def _evaluate(law_fn, gains_fn, t, law_ctx, gains_ctx):  # pragma: no cover - compiled
+    """Run the gain stage, then the law, once (outside the kernel)."""
+    s = gains_fn(context_pointer(gains_ctx.ctypes.data))
     if s != OK:
         return s
-    return law_fn(t, q, v, qd, vd, ad, g, F, I, dyn, tau)
+    return law_fn(t, context_pointer(law_ctx.ctypes.data))
 
 
 def evaluate(
@@ -468,15 +612,18 @@ def evaluate(
     from ..errors import InputError
 
     c = np.ascontiguousarray
-    q, v, qd, vd, ad = (c(x, dtype=np.float64) for x in (q, v, qd, vd, ad))
+    q, v, qd, vd, ad = (np.array(x, dtype=np.float64, order="C") for x in (q, v, qd, vd, ad))
     g = np.zeros((3, *q.shape))
     tau = np.empty_like(q)
+    e, ed = c((qd - q).ravel()), c((vd - v).ravel())
     dyn = DynamicsStage.of(model)
     law_fn, gains_fn = stage.functions()
+    F, I = _param(stage.F), _param(stage.I, np.int64)  # noqa: E741
+    GF, GI = _param(stage.gains_F), _param(stage.gains_I, np.int64)
+    law_ctx = law_context(q, v, qd, vd, ad, g, F, I, dyn.dyn, tau)
+    gains_ctx = gains_context(e, ed, ad.reshape(-1), GF, GI, g.reshape(-1))
     try:
-        s = _evaluate(law_fn, gains_fn, float(t), q, v, qd, vd, ad, _param(stage.F),
-                      _param(stage.I, np.int64), dyn.dyn, _param(stage.gains_F),
-                      _param(stage.gains_I, np.int64), g, tau)  # fmt: skip
+        s = _evaluate(law_fn, gains_fn, float(t), law_ctx, gains_ctx)
         exc = raised(dyn.slots)
     finally:
         dyn.release()
