@@ -42,9 +42,10 @@ def test_paper_formula_at_arbitrary_time():
 
 
 @pytest.mark.parametrize("units", ["deg", "rad"])
-def test_paper_samples_equal_numpys_evaluation_of_the_formulas_bit_for_bit(units):
-    """The compiled pass (one sincos of t and of 2t per sample) against numpy's ufuncs on
-    the paper's formulas and their derivatives: every bit, on a 10 s grid and random times."""
+def test_paper_samples_equal_numpys_evaluation_of_the_formulas(units):
+    """The compiled pass (one sincos per sample, the double angle by identities) against
+    numpy's ufuncs on the paper's formulas and their derivatives, on a 10 s grid and random
+    times: within 4 ulp of the terms' scale (the identities' rounding)."""
     t = np.concatenate(
         [np.linspace(0.0, 10.0, 10001), np.random.default_rng(5).uniform(-1e4, 1e4, 50_000)]
     )
@@ -55,8 +56,11 @@ def test_paper_samples_equal_numpys_evaluation_of_the_formulas_bit_for_bit(units
         [6.0 * (c1 + 2.0 * c2), 4.0 * (-s1 + 2.0 * c2), 5.0 * (c1 - 2.0 * s2)],
         [6.0 * (-s1 - 4.0 * s2), 4.0 * (-c1 - 4.0 * s2), 5.0 * (-s1 - 4.0 * c2)],
     )
-    for got, columns in zip(PaperTrajectory(units=units)(t), expected, strict=True):
-        np.testing.assert_array_equal(got, k * np.stack(columns, -1))
+    for got, columns, scale in zip(PaperTrajectory(units=units)(t), expected, (12, 24, 96),
+                                   strict=True):  # fmt: skip
+        want = k * np.stack(columns, -1)
+        np.testing.assert_allclose(got, want, rtol=0, atol=4 * np.finfo(float).eps * scale * k)
+        assert not np.array_equal(got, want)  # the identities, not numpy's sin(2 t)
 
 
 @pytest.mark.parametrize("t", [0.1, 0.7, 2.5, 5.9])

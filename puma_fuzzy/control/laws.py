@@ -2,9 +2,9 @@ r"""The built-in control laws and gain schedules as stages of the simulation ker
 
 Each is one compiled function of the stage interface (:mod:`~puma_fuzzy.sim.stages`), of the
 narrow call (``gains(ctx)``, ``law(t, ctx)``: the arrays come from ``gain_args`` /
-``law_args``), compiled (or loaded from numba's cache) at its first use; the controllers hand them in with
-their parameters (:meth:`~puma_fuzzy.control.base.Controller.law_stage`), and the kernel
-calls them at every control update.
+``law_args``), compiled (or loaded from numba's cache) at its first use; the controllers
+hand them in with their parameters (:meth:`~puma_fuzzy.control.base.Controller.law_stage`),
+and the kernel calls them at every control update.
 
 Gain stages write :math:`g = (\ddot q_d + K_v \dot e + K_p e,\ K_p,\ K_v)`, flat (3 B n,):
 

@@ -103,15 +103,17 @@ class PaperTrajectory:
 
 @lean(error_model="numpy")
 def _paper_samples(t, k, q, v, a):  # pragma: no cover - compiled
-    """Write :class:`PaperTrajectory` at the times ``t`` (T,) into q, v, a (T, 3), times ``k``.
+    r"""Write :class:`PaperTrajectory` at the times ``t`` (T,) into q, v, a (T, 3), times ``k``.
 
-    One pass with a sine and a cosine of t and of 2t per sample (glibc's, as numpy's), the
-    same operations in the same order as the formulas: equal to numpy's evaluation bit for bit.
+    One pass with one sine and cosine per sample (one ``sincos``); those of 2t by the double
+    angle, :math:`\sin 2t = 2 \sin t \cos t`, :math:`\cos 2t = (\cos t - \sin t)(\cos t +
+    \sin t)`: within a few ulp of numpy's ``sin(2 t)``, ``cos(2 t)``, and half the time of a
+    second ``sincos`` (which was 6 % of a single fixed-gain run).
     """
     for i in range(t.shape[0]):
         x = t[i]
         s1, c1 = math.sin(x), math.cos(x)
-        s2, c2 = math.sin(2.0 * x), math.cos(2.0 * x)
+        s2, c2 = 2.0 * s1 * c1, (c1 - s1) * (c1 + s1)
         q[i, 0] = k * (3.0 + 6.0 * (s1 + s2))
         q[i, 1] = k * (2.0 + 4.0 * (c1 + s2))
         q[i, 2] = k * (4.0 + 5.0 * (s1 + c2))
