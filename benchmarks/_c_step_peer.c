@@ -9,6 +9,9 @@
  * tau = RNEA(p_ctrl; q, v, a_cmd) + Fv v + Fc sign(v)  (the controller's model, friction
  * compensated), ddq = ABA(p_b; q, v, tau - Fv_b v - Fc_b sign(v)), the log row (LOG = 1:
  * q, v, ddq, tau of every step), then v += dt ddq, q += dt v (semi-implicit Euler).
+ * LOG = 2, the step as the toolkit's kernel takes it: also the torque clipped to its limit
+ * (none: +-inf, as the benchmark's fixed-gain controller), Kp and Kv logged, and the
+ * divergence test (every |q|, |v| of the new state below 1e4 and finite; stop if not).
  * Prints: seconds of the loop and a checksum.
  */
 #include <dlfcn.h>
@@ -51,12 +54,16 @@ int main(int argc, char **argv)
   ok += fread(Ad, 8, (size_t)(N + 1) * n, f) + fread(q, 8, (size_t)B * n, f);
   fclose(f);
   (void)ok;
-  double *logq = NULL, *logv = NULL, *loga = NULL, *logt = NULL;
+  double *logq = NULL, *logv = NULL, *loga = NULL, *logt = NULL, *logkp = NULL, *logkv = NULL;
   if (LOG)
   {
     size_t sz = 8 * (size_t)(N + 1) * B * n;
     logq = malloc(sz); logv = malloc(sz); loga = malloc(sz); logt = malloc(sz);
+    if (LOG == 2) { logkp = malloc(sz); logkv = malloc(sz); }
   }
+  double lim[64];
+  for (int j = 0; j < n; ++j) lim[j] = INFINITY;
+  const double limit = 1e4;
   double a_cmd[64], tau[64], x[64], ddq[64];
   struct timespec t0, t1;
   clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -72,6 +79,7 @@ int main(int argc, char **argv)
       for (int j = 0; j < n; ++j)
       {
         tau[j] += cFv[j] * vb[j] + cFc[j] * sgn(vb[j]);  /* the controller's friction */
+        if (LOG == 2) tau[j] = tau[j] < -lim[j] ? -lim[j] : (tau[j] > lim[j] ? lim[j] : tau[j]);
         x[j] = tau[j] - Fv[b * n + j] * vb[j] - Fc[b * n + j] * sgn(vb[j]);
       }
       aba(P + (size_t)b * np, qb, vb, x, ddq, 0);
@@ -81,14 +89,20 @@ int main(int argc, char **argv)
         for (int j = 0; j < n; ++j)
         {
           logq[o + j] = qb[j]; logv[o + j] = vb[j]; loga[o + j] = ddq[j]; logt[o + j] = tau[j];
+          if (LOG == 2) { logkp[o + j] = Kp[j]; logkv[o + j] = Kv[j]; }
         }
       }
       if (k < N)
+      {
+        int ok = 1;
         for (int j = 0; j < n; ++j)
         {
           vb[j] += dt * ddq[j];
           qb[j] += dt * vb[j];
+          if (LOG == 2) ok &= fabs(qb[j]) < limit && fabs(vb[j]) < limit;
         }
+        if (!ok) { fprintf(stderr, "diverged at step %d\n", k); return 1; }
+      }
     }
   }
   clock_gettime(CLOCK_MONOTONIC, &t1);

@@ -474,11 +474,15 @@ def case_pairs(t_final: float, repeats: int) -> dict:
         subprocess.run([*cmd, "-lm"], check=True)
         clib = ctypes.CDLL(so)
         libc = ctypes.CDLL(None)
-        argv = (ctypes.c_char_p * 6)(*(x.encode() for x in
-                                       ("c_step", lib_path, inp, "1", str(N), "1")))  # fmt: skip
 
-        def c_loop() -> float:
-            """Run the C program once here; its printed seconds (stdout caught in a file)."""
+        def c_loop(log: str = "1") -> float:
+            """Run the C program once here; its printed seconds (stdout caught in a file).
+
+            log "1": the plain step (four signals logged); "2": the kernel's step (the torque
+            limit, Kp and Kv logged, the divergence test).
+            """
+            args = ("c_step", lib_path, inp, "1", str(N), log)
+            argv = (ctypes.c_char_p * 6)(*(x.encode() for x in args))
             path = os.path.join(tmp, "out.txt")
             sys.stdout.flush()
             saved = os.dup(1)
@@ -494,15 +498,21 @@ def case_pairs(t_final: float, repeats: int) -> dict:
                 return float(fh.read().split()[0])
 
         c_loop()
+        c_full: list[float] = []
         for _ in range(repeats):
             fuzzy.append(case_single("fuzzy", "euler", t_final, 1))
             fixed.append(case_single("fixed", "euler", t_final, 1))
             if have_mujoco:
                 mj.append(peer.run(t_final, 1e-3, "fuzzy", "step12")["steps_per_s"])
             c_s.append(c_loop())
+            c_full.append(c_loop("2"))
     med = statistics.median
     out["fuzzy_steps_per_s"] = med(r["steps_per_s"] for r in fuzzy)
     out["fixed_kernel_over_c"] = med(r["kernel_s"] / c for r, c in zip(fixed, c_s, strict=True))
+    out["fixed_kernel_over_c_same_step"] = med(
+        r["kernel_s"] / c for r, c in zip(fixed, c_full, strict=True)
+    )
+    out["c_same_step_over_c"] = med(f / c for f, c in zip(c_full, c_s, strict=True))
     out["fixed_time_over_c"] = med(r["wall_s"] / c for r, c in zip(fixed, c_s, strict=True))
     out["c_steps_per_s"] = med(N / c for c in c_s)
     if mj:

@@ -158,9 +158,20 @@ def law_context(qm: np.ndarray, vm: np.ndarray, qd: np.ndarray, vd: np.ndarray,
     ints, handles, Fv, Fc = dyn
     arrays = (qm, vm, qd, vd, ad, g, F, I, ints, handles, Fv, Fc, tau)
     _check_contiguous(arrays)
-    B, n = qm.shape
-    sizes = [B, n, F.size, I.size, handles.size, Fv.shape[0], Fv.shape[1]]
-    return np.array(sizes + [a.ctypes.data for a in arrays], dtype=np.int64)
+    row = np.empty(LAW_CONTEXT_SIZE, np.int64)
+    _fill_law_row(row, *arrays)
+    return row
+
+
+@lean
+def _fill_law_row(row, qm, vm, qd, vd, ad, g, F, I, ints, handles, Fv, Fc, tau):  # noqa: E741
+    """Write law_context's row (compiled: numpy's ``.ctypes`` costs about 1.5 us an array)."""
+    row[0], row[1] = qm.shape
+    row[2], row[3], row[4], row[5], row[6] = F.size, I.size, handles.size, Fv.shape[0], Fv.shape[1]
+    row[7], row[8], row[9], row[10] = qm.ctypes.data, vm.ctypes.data, qd.ctypes.data, vd.ctypes.data
+    row[11], row[12], row[13], row[14] = ad.ctypes.data, g.ctypes.data, F.ctypes.data, I.ctypes.data
+    row[15], row[16] = ints.ctypes.data, handles.ctypes.data
+    row[17], row[18], row[19] = Fv.ctypes.data, Fc.ctypes.data, tau.ctypes.data
 
 
 def gains_context(e: np.ndarray, ed: np.ndarray, ad: np.ndarray, F: np.ndarray,
@@ -168,7 +179,17 @@ def gains_context(e: np.ndarray, ed: np.ndarray, ad: np.ndarray, F: np.ndarray,
     """Return the row (int64) of a gain call's arrays, flat (B n,), g (3 B n,)."""
     arrays = (e, ed, ad, F, I, g)
     _check_contiguous(arrays)
-    return np.array([e.size, F.size, I.size] + [a.ctypes.data for a in arrays], dtype=np.int64)
+    row = np.empty(GAINS_CONTEXT_SIZE, np.int64)
+    _fill_gains_row(row, *arrays)
+    return row
+
+
+@lean
+def _fill_gains_row(row, e, ed, ad, F, I, g):  # noqa: E741
+    """Write gains_context's row (compiled, as :func:`_fill_law_row`)."""
+    row[0], row[1], row[2] = e.size, F.size, I.size
+    row[3], row[4], row[5] = e.ctypes.data, ed.ctypes.data, ad.ctypes.data
+    row[6], row[7], row[8] = F.ctypes.data, I.ctypes.data, g.ctypes.data
 
 
 def _check_contiguous(arrays: tuple) -> None:
