@@ -1034,8 +1034,10 @@ def main() -> int:
     pairs = [x for x in pair_runs if "fixed_kernel_over_c" in x]
     print("  same process, interleaved (case_pairs), per round: " + "; ".join(
         f"fuzzy {x['fuzzy_steps_per_s']:,.0f} steps/s, x MuJoCo {x.get('fuzzy_vs_mujoco', 0):.1f}, "
-        f"fixed step / C {x['fixed_kernel_over_c']:.2f}" for x in pairs))  # fmt: skip
-    for key in ("fuzzy_vs_mujoco", "fixed_kernel_over_c", "fixed_time_over_c"):
+        f"fixed step / C {x['fixed_kernel_over_c']:.2f}, / C same step "
+        f"{x['fixed_kernel_over_c_same_step']:.2f}" for x in pairs))  # fmt: skip
+    for key in ("fuzzy_vs_mujoco", "fixed_kernel_over_c", "fixed_time_over_c",
+                "fixed_kernel_over_c_same_step", "c_same_step_over_c"):  # fmt: skip
         vals = [x[key] for x in pairs if key in x]
         ratios["pairs_" + key] = statistics.median(vals) if vals else None
     results += pair_runs
@@ -1220,6 +1222,19 @@ def main() -> int:
         TARGET_VS_C,
         "{:.2f}",
         higher=False,
+    )
+    verdict(
+        "  fixed-gain step / C loop doing the kernel's step",
+        ratios["pairs_fixed_kernel_over_c_same_step"],
+        TARGET_VS_C,
+        "{:.2f}",
+        higher=False,
+    )
+    verdict(
+        "  C loop of the kernel's step / plain C loop",
+        ratios["pairs_c_same_step_over_c"],
+        None,
+        "{:.2f}",
     )
     verdict(
         "  same, ours and the C loop in two processes",
