@@ -40,9 +40,22 @@ def test_noise_blocks_are_the_draws_of_next(sizes):
     noise = pf.MeasurementNoise([2e-5, 1e-4, 3e-5], 1e-3, seed=11)
     a = NoiseStreams([noise.for_plant(i) for i in range(4)], 3)
     b = NoiseStreams([noise.for_plant(i) for i in range(4)], 3)
+    last = None  # the previous block, handed back as the driver does (reused when big enough)
     for m in sizes:
-        dq, dv = a.take(m)
+        dq, dv = a.take(m, out=last)
         draws = [b.next() for _ in range(m)]
         assert dq.flags.c_contiguous and dq.shape == (m, 4, 3)
+        assert not np.shares_memory(dq, dv)
         np.testing.assert_array_equal(dq, np.stack([d[0] for d in draws]))
         np.testing.assert_array_equal(dv, np.stack([d[1] for d in draws]))
+        if last is not None and last[0].shape[0] >= m:
+            assert np.shares_memory(dq, last[0])  # no new memory for a block that fits
+        last = (dq, dv)
+
+
+def test_a_noise_block_never_lands_in_one_array_twice():
+    """The driver's first 'block' is two placeholders; one array passed twice is not reused."""
+    a = NoiseStreams([pf.MeasurementNoise(1e-3, 1e-3, seed=2)], 3)
+    z = np.zeros((4, 1, 3))
+    dq, dv = a.take(2, out=(z, z))
+    assert not np.shares_memory(dq, dv) and not np.shares_memory(dq, z)

@@ -382,7 +382,7 @@ def _drive(
             c(sensor.v0, dtype=np.float64),
             sens,
         )
-    Nq = Nv = np.zeros((1, B, n))
+    Nq, Nv = np.zeros((1, B, n)), np.zeros((1, B, n))
     counters = np.zeros(6, np.int64)  # k, row, noise cursor, Euler first, any frozen, sensor 1st
     counters[5] = 1
     counters[2] = 1 if noise is not None else 0  # noise: start by drawing
@@ -410,7 +410,7 @@ def _drive(
             assert noise is not None  # the kernel draws only with noise
             m = min(block, (N - k) // hold + 1)  # no more than the run's updates left
             if hasattr(noise, "take"):  # NoiseStreams: the block in a few generator calls
-                Nq, Nv = noise.take(m)
+                Nq, Nv = noise.take(m, out=(Nq, Nv))  # the kernel is done with the last block
             else:  # a NoiseSource's streams with next() only
                 draws = [noise.next() for _ in range(m)]
                 Nq = c(np.stack([d[0] for d in draws]))

@@ -267,14 +267,26 @@ class NoiseStreams:
         self._pos += 1
         return x[:, 0], x[:, 1]
 
-    def take(self, m: int) -> tuple[np.ndarray, np.ndarray]:
+    def take(
+        self, m: int, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(dq, dv) of the next m control updates, each (m, B, n) C-contiguous: m :meth:`next`.
 
-        The same numbers as m calls of :meth:`next`, drawn in fewer generator calls.
+        The same numbers as m calls of :meth:`next`, drawn in fewer generator calls. ``out``:
+        two arrays of at least m rows to write into (the first m are returned): a driver that
+        is done with the last block reuses its memory instead of faulting in new pages.
         """
         B, n = self.n_rows, self.n_joints
-        dq = np.empty((m, B, n))
-        dv = np.empty((m, B, n))
+        if (
+            out is not None
+            and out[0] is not out[1]
+            and out[0].shape[0] >= m
+            and out[0].shape[1:] == (B, n)
+        ):
+            dq, dv = out[0][:m], out[1][:m]
+        else:
+            dq = np.empty((m, B, n))
+            dv = np.empty((m, B, n))
         o = 0
         while o < m:
             if self._pos == self._raw.shape[1]:  # one call per stream for what is left
