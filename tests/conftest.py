@@ -69,14 +69,25 @@ def _start_warm_up():
 _WARMING: list = []  # the warm-up child, while it runs
 
 
+def _numba_cache_cold():
+    """Tell whether numba's cache holds no kernel for the package's current source."""
+    try:
+        from puma_fuzzy.sim import kernel
+
+        return not kernel.advance._cache._cache_file._load_index()  # {} when stale or missing
+    except Exception:  # numba's internals moved: assume warm (no child)
+        return False
+
+
 def pytest_sessionstart(session):
     """Build the dynamics generator and the Puma's library once (about 40 s the first time).
 
-    Meanwhile, when the generator is to be built, a child compiles the kernel into numba's
-    cache (about 70 s the first time): the tests start when the build is done, on the core the
-    compiler leaves, and load from the cache what the child has written by then (numba writes
-    its cache files whole). Without a compiler the tests that need the build skip, except in
-    CI, where that is an error.
+    Meanwhile, when the generator is to be built or numba's cache holds no kernel for the
+    current source, a child compiles the kernel into numba's cache (about 70 s the first
+    time): the tests start when the build is done, on the core the compiler leaves, and load
+    from the cache what the child has written by then (numba writes its cache files whole).
+    Without a compiler the tests that need the build skip, except in CI, where that is an
+    error.
 
     Under pytest-xdist (the README's command runs ``-n auto``) this runs first in the
     controller, before any worker starts; the controller then waits for the child, so that
@@ -89,6 +100,7 @@ def pytest_sessionstart(session):
         fresh = cache.damage(native.generator_path()) is not None
     except native.NativeBuildError:
         fresh = False
+    fresh = fresh or _numba_cache_cold()  # say, the package's compiled code was just edited
     warm = _start_warm_up() if fresh else None
     if warm is not None:
         _WARMING.append(warm)
