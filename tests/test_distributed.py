@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import puma_fuzzy as pf
-from puma_fuzzy.control.controllers import fuzzy_ctc
+from puma_fuzzy.control.controllers import ComputedTorqueController, fuzzy_ctc
 from puma_fuzzy.results.batch_result import BatchInterrupted
 from puma_fuzzy.sim.disturbances import MeasurementNoise
 from puma_fuzzy.studies.monte_carlo import monte_carlo
@@ -63,11 +63,20 @@ def nominal():
     return pf.load_puma()
 
 
-def _study(nominal, n=N_PLANTS, t_final=T_FINAL, **kw):
+class _SlowCTC(ComputedTorqueController):
+    """The fuzzy CTC with a torque() that first sleeps 0.5 ms (a Python law): a chunk of the
+    killed-worker test lasts about a second, long enough to be killed in the middle of it."""
+
+    def torque(self, t, q, v, q_d, v_d, a_d):
+        time.sleep(5e-4)
+        return super().torque(t, q, v, q_d, v_d, a_d)
+
+
+def _study(nominal, n=N_PLANTS, t_final=T_FINAL, controller=None, **kw):
     rng = np.random.default_rng(21)
     return monte_carlo(
         nominal,
-        fuzzy_ctc(nominal),
+        fuzzy_ctc(nominal) if controller is None else controller,
         "paper",
         t_final,
         DT,
@@ -140,9 +149,14 @@ def _live_worker_pids(client, n, timeout=60.0):
 
 
 def test_killed_worker_run_completes_bitwise(client, nominal):
-    """SIGKILL one worker while it runs a chunk: dask reruns it elsewhere, same numbers."""
+    """SIGKILL one worker while it runs a chunk: dask reruns it elsewhere, same numbers.
+
+    The chunks run a slow Python law (about a second each): with the compiled law a chunk took
+    milliseconds, and the run could end before the killer saw a busy worker.
+    """
     n, t_final = 16, 1.5
-    ref = _study(nominal, n=n, t_final=t_final, workers=1)
+    slow = _SlowCTC(nominal, scheduler=pf.paper_scheduler())
+    ref = _study(nominal, n=n, t_final=t_final, controller=slow, workers=1)
     client.wait_for_workers(2)
     before = _worker_pids(client)
     killed = {}
@@ -161,7 +175,7 @@ def test_killed_worker_run_completes_bitwise(client, nominal):
 
     killer = threading.Thread(target=kill_a_busy_worker, daemon=True)
     killer.start()
-    mc = _study(nominal, n=n, t_final=t_final, executor=client, chunk_size=2)
+    mc = _study(nominal, n=n, t_final=t_final, controller=slow, executor=client, chunk_size=2)
     killer.join(5.0)
     assert killed, "no worker was busy: the run finished before the kill"
     _assert_same(ref, mc)
