@@ -366,7 +366,7 @@ def _drive(
     scratch = kernel.Scratch.of(state.g)
     p = stages._param
     params = (p(law.F), p(law.I, np.int64), ctrl_dyn.dyn, p(law.gains_F), p(law.gains_I, np.int64))
-    law_args = kernel.law_args(*params, c(lim), scratch)  # params and scratch outlive the run
+    calls = kernel.stage_calls(*params, c(lim), scratch)  # params, scratch outlive the run
     log = kernel.Log(*(buf[s] for s in SIGNALS))
     sens = np.zeros((7, B, n))  # q_m previous, filter, pending tau, Kp, Kv, applied Kp, Kv
     if sensor is None:
@@ -387,7 +387,7 @@ def _drive(
     counters[5] = 1
     counters[2] = 1 if noise is not None else 0  # noise: start by drawing
     while True:
-        code = kernel.advance(counters, cfg, grid, (Nq, Nv), law_fn, gains_fn, law_args,
+        code = kernel.advance(counters, cfg, grid, (Nq, Nv), law_fn, gains_fn, calls,
                               plant_dyn.dyn, state, log, sensor_args, scratch)  # fmt: skip
         k, row = int(counters[0]), int(counters[1])
         if code == kernel.CHUNK_END:

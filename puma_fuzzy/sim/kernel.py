@@ -39,7 +39,7 @@ __all__ = [
     "State",
     "Work",
     "advance",
-    "law_args",
+    "stage_calls",
     "work",
 ]
 
@@ -76,7 +76,7 @@ class LawArgs(NamedTuple):
     ctx (2, :data:`~.stages.LAW_CONTEXT_SIZE`), gctx (2, :data:`~.stages.GAINS_CONTEXT_SIZE`):
     the law's and the gain stage's call rows (:func:`~.stages.law_context`,
     :func:`~.stages.gains_context`) on the step's :class:`Work` (row 0) and on the RK4
-    stages' (row 1); tau_limit (n,), inf for none. Built by :func:`law_args`.
+    stages' (row 1); tau_limit (n,), inf for none. Built by :func:`stage_calls`.
     """
 
     ctx: np.ndarray
@@ -210,8 +210,9 @@ class Scratch(NamedTuple):
                    work(np.empty((3, B, n))))  # fmt: skip
 
 
-def law_args(F: np.ndarray, I: np.ndarray, dyn: tuple, gains_F: np.ndarray,  # noqa: E741
-             gains_I: np.ndarray, tau_limit: np.ndarray, scratch: Scratch) -> LawArgs:  # fmt: skip
+def stage_calls(F: np.ndarray, I: np.ndarray, dyn: tuple, gains_F: np.ndarray,  # noqa: E741
+                gains_I: np.ndarray, tau_limit: np.ndarray,
+                scratch: Scratch) -> LawArgs:  # fmt: skip
     """Return the stage calls of a run on its scratch; the arrays must outlive the run."""
     from .stages import gains_context, law_context
 

@@ -231,14 +231,20 @@ def _compile(fn: Any, signature: Any, *, lazy: bool = False, **options: Any) -> 
         return njit(sig, error_model="numpy", **options)(fn)  # type: ignore[call-overload]
 
 
-def _lean(signature: Any) -> Any:
+def _narrow(disp: Any, call: Any) -> Any:
+    """Mark a built-in stage as taking the kernel's call (:data:`LAW_CALL`, :data:`GAINS_CALL`)."""
+    disp.stage_call = call
+    return disp
+
+
+def _lean(call: Any) -> Any:
     """Compile a built-in stage that allocates nothing, without reference counts, at first use."""
-    return lambda fn: _compile(fn, signature, lazy=True, _nrt=False)
+    return lambda fn: _narrow(_compile(fn, call, lazy=True, _nrt=False), call)
 
 
-def _lazy_stage(signature: Any) -> Any:
+def _lazy_stage(call: Any) -> Any:
     """Compile a built-in stage (reference counted) at its first use."""
-    return lambda fn: _compile(fn, signature, lazy=True)
+    return lambda fn: _narrow(_compile(fn, call, lazy=True), call)
 
 
 def gain_stage(fn: Any) -> Any:
@@ -587,7 +593,7 @@ def _stage(fn: Any, call: Any) -> Stage:
     key = (id(fn), id(call))
     entry = _STAGES.get(key)
     if entry is None or entry[0] is not fn:
-        narrow = fn.py_func.__code__.co_argcount == len(call.args)
+        narrow = getattr(fn, "stage_call", None) is call
         entry = _STAGES[key] = (fn, Stage(fn if narrow else _adapter(fn, call), call))
     return entry[1]
 
@@ -633,6 +639,7 @@ def evaluate(
     from ..errors import InputError
 
     c = np.ascontiguousarray
+    # copies: the stages reach their arrays by address, so a stage never writes the caller's
     q, v, qd, vd, ad = (np.array(x, dtype=np.float64, order="C") for x in (q, v, qd, vd, ad))
     g = np.zeros((3, *q.shape))
     tau = np.empty_like(q)
